@@ -1,0 +1,53 @@
+"""confounded_envs: confounded continuous-control tasks for Gymnasium.
+
+``import confounded_envs`` registers the IDs of ``registry.yaml``
+(``ConfoundedHopper-v5-mask2`` and 17 more). Each hides some observation dims
+(the confounders) and can add potential-based reward shaping::
+
+    import gymnasium as gym
+    import confounded_envs  # noqa: F401
+    env = gym.make("ConfoundedHopper-v5-mask2", shaping="causal")
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from confounded_envs.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from confounded_envs.masks import Mask, validate_mask
+from confounded_envs.potential import FunctionPotential, MLPPotential
+from confounded_envs.registration import (
+    make_confounded,
+    register_all,
+    register_confounded,
+    registered_ids,
+)
+from confounded_envs.registry import METHODS, confounded_id
+from confounded_envs.wrappers import MaskObservation, PotentialShapedReward
+from confounded_envs.wrappers.vector import VectorMaskObservation, VectorPotentialShapedReward
+
+try:
+    __version__ = version("confounded-envs")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
+
+ENV_IDS = register_all()
+
+__all__ = [
+    "ENV_IDS",
+    "METHODS",
+    "CheckpointError",
+    "FunctionPotential",
+    "MLPPotential",
+    "Mask",
+    "MaskObservation",
+    "PotentialShapedReward",
+    "VectorMaskObservation",
+    "VectorPotentialShapedReward",
+    "confounded_id",
+    "load_checkpoint",
+    "make_confounded",
+    "register_all",
+    "register_confounded",
+    "registered_ids",
+    "save_checkpoint",
+    "validate_mask",
+]

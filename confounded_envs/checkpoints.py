@@ -1,0 +1,186 @@
+"""Checkpoint files: a potential's weights (safetensors) and its metadata (JSON).
+
+A checkpoint is two files side by side::
+
+    <dir>/<env_id>/<method>.safetensors   # weights, numpy arrays by name
+    <dir>/<env_id>/<method>.json          # metadata, see :class:`CheckpointMetadata`
+
+Nothing here unpickles anything: weights are read with ``safetensors.numpy``
+and metadata with ``json``. Loading checks the weights against the sha256
+recorded in the metadata (and, when the caller knows them, the registry's
+hashes and the expected observation size), so a corrupted or mismatched file
+fails loudly instead of shaping rewards with the wrong network.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import MISSING, asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "CheckpointError",
+    "CheckpointMetadata",
+    "Checkpoint",
+    "checkpoint_paths",
+    "save_checkpoint",
+    "load_checkpoint",
+    "sha256_file",
+]
+
+FORMAT = "confounded-envs-potential/1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, corrupted, or does not fit the environment."""
+
+
+@dataclass
+class CheckpointMetadata:
+    """What a checkpoint needs to be applied exactly as it was trained.
+
+    ``network`` describes how the tensors form the potential (see
+    :class:`confounded_envs.potential.MLPPotential`); ``obs_mean``/``obs_std``
+    are the normalisation the trainer applied to the masked observation.
+    """
+
+    method: str
+    env_id: str
+    base_id: str
+    mask: list[int]
+    obs_dim: int
+    base_obs_dim: int
+    network: dict[str, Any]
+    obs_mean: list[float]
+    obs_std: list[float]
+    reward_normalisation: dict[str, float]
+    gamma: float
+    datasets: list[str] = field(default_factory=list)
+    hyperparameters: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    package_version: str = ""
+    created: str = ""
+    weights_sha256: str = ""
+    format: str = FORMAT
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str) -> CheckpointMetadata:
+        known = set(cls.__dataclass_fields__)
+        required = [
+            k for k, f in cls.__dataclass_fields__.items()
+            if f.default is MISSING and f.default_factory is MISSING
+        ]
+        missing = [k for k in required if k not in data]
+        if missing:
+            raise CheckpointError(f"checkpoint metadata {source} lacks fields {missing}.")
+        if data.get("format", FORMAT) != FORMAT:
+            raise CheckpointError(
+                f"checkpoint {source} has format {data.get('format')!r}; this version reads {FORMAT!r}."
+            )
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+@dataclass
+class Checkpoint:
+    """Loaded weights plus metadata."""
+
+    tensors: dict[str, np.ndarray]
+    metadata: CheckpointMetadata
+    path: Path
+
+
+def checkpoint_paths(path: str | Path) -> tuple[Path, Path]:
+    """(weights, metadata) paths for a checkpoint given either file or the stem."""
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix in {".safetensors", ".json"} else p
+    return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def save_checkpoint(
+    path: str | Path, tensors: dict[str, np.ndarray], metadata: CheckpointMetadata
+) -> tuple[Path, Path]:
+    """Write ``<path>.safetensors`` and ``<path>.json``; returns both paths.
+
+    The metadata records the weights' sha256, so a checkpoint found by path
+    (not through a registry) is still verified on load.
+    """
+    from safetensors.numpy import save_file
+
+    weights, meta = checkpoint_paths(path)
+    weights.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
+    save_file(arrays, str(weights))
+    metadata.weights_sha256 = sha256_file(weights)
+    meta.write_text(json.dumps(asdict(metadata), indent=2, sort_keys=True) + "\n")
+    return weights, meta
+
+
+def load_checkpoint(
+    path: str | Path,
+    *,
+    sha256: str | None = None,
+    metadata_sha256: str | None = None,
+    obs_dim: int | None = None,
+    env_id: str | None = None,
+) -> Checkpoint:
+    """Load and verify a checkpoint.
+
+    Args:
+        path: the ``.safetensors`` file, the ``.json`` file or their common stem.
+        sha256: expected sha256 of the weights file (from a registry entry).
+        metadata_sha256: expected sha256 of the metadata file (from a registry entry).
+        obs_dim: the size of the (masked) observation the potential will see.
+        env_id: the env the checkpoint is applied to, to catch a checkpoint of another mask.
+
+    Raises:
+        CheckpointError: naming the file and what does not match.
+    """
+    from safetensors.numpy import load_file
+
+    weights, meta = checkpoint_paths(path)
+    for p in (weights, meta):
+        if not p.is_file():
+            raise CheckpointError(
+                f"checkpoint file {p} does not exist; a checkpoint is a .safetensors file with a "
+                ".json beside it, as written by `python -m potentials.fit --out DIR`."
+            )
+    actual = sha256_file(weights)
+    if sha256 is not None and actual != sha256:
+        raise CheckpointError(
+            f"sha256 of {weights} is {actual} but the registry expects {sha256}: the file was "
+            "changed or replaced. Re-download/re-fit it, or update the registry entry."
+        )
+    if metadata_sha256 is not None and (m := sha256_file(meta)) != metadata_sha256:
+        raise CheckpointError(
+            f"sha256 of {meta} is {m} but the registry expects {metadata_sha256}."
+        )
+    metadata = CheckpointMetadata.from_dict(json.loads(meta.read_text()), str(meta))
+    if metadata.weights_sha256 and metadata.weights_sha256 != actual:
+        raise CheckpointError(
+            f"{weights} does not match the weights_sha256 recorded in {meta}: the pair is "
+            "inconsistent (one of them was replaced)."
+        )
+    if obs_dim is not None and metadata.obs_dim != obs_dim:
+        raise CheckpointError(
+            f"checkpoint {weights} expects {metadata.obs_dim}-dim observations but the env "
+            f"gives {obs_dim}-dim ones (checkpoint made for {metadata.env_id}, mask "
+            f"{metadata.mask}); fit one for this env with `python -m potentials.fit`."
+        )
+    if env_id is not None and metadata.env_id != env_id and metadata.obs_dim == obs_dim:
+        # Same size but another env/mask: applying it would be silently wrong.
+        raise CheckpointError(
+            f"checkpoint {weights} was made for {metadata.env_id}, not {env_id}."
+        )
+    return Checkpoint(tensors=load_file(str(weights)), metadata=metadata, path=weights)

@@ -1,0 +1,262 @@
+"""Registration of the confounded env IDs, and the factories ``gym.make`` calls.
+
+Every ID is ``Confounded<base>-mask<dims>`` with one string entry point plus
+kwargs (never a lambda), so ``gym.make`` works in a fresh process, from a
+stored ``EnvSpec`` and in ``AsyncVectorEnv`` workers.
+
+Example:
+    >>> import gymnasium as gym, confounded_envs
+    >>> env = gym.make("ConfoundedHopper-v5-mask2")
+    >>> env.observation_space.shape
+    (10,)
+    >>> confounded_envs.register_confounded("Walker2d-v5", mask=[3])
+    'ConfoundedWalker2d-v5-mask3'
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.registration import load_env_creator
+
+from confounded_envs.checkpoints import load_checkpoint
+from confounded_envs.masks import validate_mask
+from confounded_envs.potential import MLPPotential, Potential, as_potential
+from confounded_envs.registry import (
+    METHODS,
+    TaskEntry,
+    confounded_id,
+    find_checkpoint,
+    fit_command,
+    package_registry,
+)
+from confounded_envs.wrappers import MaskObservation, PotentialShapedReward
+from confounded_envs.wrappers.vector import VectorPotentialShapedReward
+
+__all__ = [
+    "make_confounded",
+    "make_confounded_vector",
+    "register_confounded",
+    "register_all",
+    "resolve_shaping",
+    "registered_ids",
+]
+
+ENTRY_POINT = "confounded_envs.registration:make_confounded"
+VECTOR_ENTRY_POINT = "confounded_envs.registration:make_confounded_vector"
+Shaping = str | Path | Callable[[np.ndarray], float] | Potential | None
+
+
+def _base_creator(base_id: str, requires: str | None) -> tuple[Callable[..., gym.Env], dict]:
+    if requires:
+        try:
+            gym.register_envs(importlib.import_module(requires))
+        except ImportError as e:
+            raise ImportError(
+                f"{base_id} needs the package {requires!r}: pip install 'confounded-envs[adroit]'"
+            ) from e
+    spec = gym.spec(base_id)
+    return load_env_creator(spec.entry_point), dict(spec.kwargs)
+
+
+def _task(base_id: str) -> TaskEntry | None:
+    return package_registry().task(base_id)
+
+
+def resolve_shaping(
+    shaping: Shaping,
+    env_id: str,
+    base_id: str,
+    obs_dim: int,
+    registry: str | Path | None = None,
+    checkpoint_dir: str | Path | None = None,
+) -> tuple[Potential | None, str | None]:
+    """Turn ``shaping=`` into a potential and the method name it stands for.
+
+    Raises:
+        ValueError: unknown method name, or no checkpoint for (env, method); the
+            message names the ``potentials.fit`` command that would make one.
+    """
+    if shaping is None or (isinstance(shaping, str) and shaping.lower() == "none"):
+        return None, None
+    if not isinstance(shaping, (str, Path)):
+        if not callable(shaping):
+            raise ValueError(f"shaping must be None, a method name, a path or a callable, got {shaping!r}")
+        return as_potential(shaping), None
+    if isinstance(shaping, str) and shaping in METHODS:
+        entry = find_checkpoint(env_id, shaping, registry, checkpoint_dir)
+        if entry is None:
+            raise ValueError(
+                f"no {shaping!r} potential is registered for {env_id}. Make one with\n  "
+                f"{fit_command(env_id, shaping, _task(base_id))}\nor pass shaping=PATH to a "
+                "checkpoint, registry=FILE or checkpoint_dir=DIR."
+            )
+        ckpt = load_checkpoint(
+            entry.path, sha256=entry.sha256, metadata_sha256=entry.metadata_sha256,
+            obs_dim=obs_dim, env_id=env_id,
+        )
+        return MLPPotential(ckpt), shaping
+    path = Path(shaping)
+    if path.suffix in (".safetensors", ".json") or path.exists():
+        ckpt = load_checkpoint(path, obs_dim=obs_dim, env_id=env_id)
+        return MLPPotential(ckpt), ckpt.metadata.method
+    raise ValueError(
+        f"unknown shaping {shaping!r}: use None, one of {list(METHODS)}, a path to a "
+        ".safetensors checkpoint, or a callable obs -> float."
+    )
+
+
+def _beta(beta: float | None, method: str | None, base_id: str) -> float:
+    if beta is not None:
+        return float(beta)
+    task = _task(base_id)
+    if method and task and method in task.beta:
+        return task.beta[method]
+    return 1.0
+
+
+def _masked_env(base_id: str, mask: Iterable[int], base_kwargs: dict[str, Any]) -> MaskObservation:
+    task = _task(base_id)
+    creator, kwargs = _base_creator(base_id, task.requires if task else None)
+    # The outer gym.make adds TimeLimit/OrderEnforcing/checker around this factory,
+    # so the base env is built bare here: one of each wrapper, not two.
+    return MaskObservation(creator(**{**kwargs, **base_kwargs}), mask=mask)
+
+
+def make_confounded(
+    base_id: str,
+    mask: Iterable[int],
+    env_id: str | None = None,
+    shaping: Shaping = None,
+    beta: float | None = None,
+    gamma_pbrs: float = 1.0,
+    registry: str | Path | None = None,
+    checkpoint_dir: str | Path | None = None,
+    **base_kwargs: Any,
+) -> gym.Env:
+    """Entry point of every confounded ID: base env -> MaskObservation -> PotentialShapedReward.
+
+    Args:
+        base_id: the Gymnasium task, e.g. ``"Hopper-v5"``.
+        mask: 0-based observation dims to hide.
+        env_id: the confounded ID (set by registration; used to find checkpoints).
+        shaping: ``None``, ``"causal" | "cql" | "trex"``, a checkpoint path, or a callable
+            ``obs -> float`` on the masked observation.
+        beta: PBRS scale; defaults to the paper's value for this task and method.
+        gamma_pbrs: PBRS discount (the paper uses 1.0).
+        registry, checkpoint_dir: user registry file / checkpoint directory.
+        **base_kwargs: passed to the base env (e.g. ``render_mode``).
+    """
+    env = _masked_env(base_id, mask, base_kwargs)
+    env_id = env_id or confounded_id(base_id, env.mask.dims)
+    potential, method = resolve_shaping(
+        shaping, env_id, base_id, env.observation_space.shape[0], registry, checkpoint_dir
+    )
+    if potential is None:
+        return env
+    return PotentialShapedReward(env, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs)
+
+
+def make_confounded_vector(
+    num_envs: int,
+    base_id: str,
+    mask: Iterable[int],
+    env_id: str | None = None,
+    shaping: Shaping = None,
+    beta: float | None = None,
+    gamma_pbrs: float = 1.0,
+    registry: str | Path | None = None,
+    checkpoint_dir: str | Path | None = None,
+    max_episode_steps: int | None = None,
+    vectorization: str = "sync",
+    **base_kwargs: Any,
+) -> gym.vector.VectorEnv:
+    """Vector entry point: masked sub-envs, shaped in one batched potential call.
+
+    ``gym.make_vec(ID, n, vectorization_mode="vector_entry_point", shaping=...)``.
+    ``vectorization`` picks ``"sync"`` or ``"async"`` sub-envs.
+    """
+    mask = tuple(mask)
+    fns = [
+        _SubEnvFactory(base_id, mask, base_kwargs, max_episode_steps) for _ in range(num_envs)
+    ]
+    vec_cls = {"sync": gym.vector.SyncVectorEnv, "async": gym.vector.AsyncVectorEnv}[vectorization]
+    envs = vec_cls(fns)
+    env_id = env_id or confounded_id(base_id, sorted(mask))
+    potential, method = resolve_shaping(
+        shaping, env_id, base_id, envs.single_observation_space.shape[0], registry, checkpoint_dir
+    )
+    if potential is None:
+        return envs
+    return VectorPotentialShapedReward(
+        envs, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs
+    )
+
+
+class _SubEnvFactory:
+    """Picklable factory of one masked, time-limited sub-env (for AsyncVectorEnv)."""
+
+    def __init__(self, base_id, mask, base_kwargs, max_episode_steps):
+        self.args = (base_id, mask, base_kwargs, max_episode_steps)
+
+    def __call__(self) -> gym.Env:
+        base_id, mask, base_kwargs, steps = self.args
+        env = _masked_env(base_id, mask, base_kwargs)
+        steps = steps or (t.max_episode_steps if (t := _task(base_id)) else None)
+        return gym.wrappers.TimeLimit(env, steps) if steps else env
+
+
+def register_confounded(
+    base_id: str,
+    mask: Iterable[int],
+    max_episode_steps: int | None = None,
+    validate: bool = True,
+) -> str:
+    """Register ``Confounded<base_id>-mask<dims>`` and return the ID.
+
+    Works for any 1-D Box task, not only the 18 of the paper. The mask is
+    validated against the base task's observation space (built once when the
+    task is not in ``registry.yaml``).
+
+    Raises:
+        ValueError: the mask is out of range, repeats a dim, or hides everything.
+    """
+    mask = list(mask)
+    task = _task(base_id)
+    if task is not None:
+        dims = validate_mask(mask, task.obs_dim)
+        steps = max_episode_steps or task.max_episode_steps
+    else:
+        probe = gym.make(base_id)
+        dims = validate_mask(mask, probe.observation_space.shape[0])
+        steps = max_episode_steps or probe.spec.max_episode_steps
+        probe.close()
+    env_id = confounded_id(base_id, dims)
+    if env_id not in gym.registry:
+        gym.register(
+            id=env_id,
+            entry_point=ENTRY_POINT,
+            vector_entry_point=VECTOR_ENTRY_POINT,
+            max_episode_steps=steps,
+            kwargs={"base_id": base_id, "mask": list(dims), "env_id": env_id},
+        )
+    return env_id
+
+
+def register_all() -> list[str]:
+    """Register every (task, mask) of the package registry; returns the IDs."""
+    ids = []
+    for base_id, task in package_registry().tasks.items():
+        for mask in task.masks:
+            ids.append(register_confounded(base_id, mask))
+    return ids
+
+
+def registered_ids() -> list[str]:
+    """The IDs of ``registry.yaml``, in its order."""
+    return [confounded_id(b, m) for b, t in package_registry().tasks.items() for m in t.masks]

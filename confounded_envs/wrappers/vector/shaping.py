@@ -1,0 +1,81 @@
+"""``VectorPotentialShapedReward``: PBRS for a vector env, one potential call per batch."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
+
+from confounded_envs.potential import Potential, as_potential
+
+__all__ = ["VectorPotentialShapedReward"]
+
+
+class VectorPotentialShapedReward(VectorWrapper):
+    """Batched twin of :class:`~confounded_envs.wrappers.PotentialShapedReward`.
+
+    Gives the same rewards as wrapping each sub-env, for every autoreset mode:
+
+    - ``NEXT_STEP`` (Gymnasium's default): the step after an episode ends only
+      resets that sub-env; its reward is 0 and its shaping term is 0 too, and
+      ``phi`` of the reset observation becomes the next ``phi(s)``.
+    - ``SAME_STEP``: the returned observation of a finished sub-env is already
+      the reset one; the shaping term uses ``info["final_obs"]`` (0 if terminated).
+    - ``DISABLED``: sub-envs are reset by ``reset(options={"reset_mask": ...})``.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> envs = VectorPotentialShapedReward(gym.make_vec("Hopper-v5", 2), lambda o: o[0])
+        >>> _ = envs.reset(seed=0)
+        >>> _, r, *_, info = envs.step(envs.action_space.sample())
+        >>> bool(np.allclose(r, info["original_reward"] + info["shaping_reward"]))
+        True
+    """
+
+    def __init__(self, env: VectorEnv, potential: Any, beta: float = 1.0, gamma: float = 1.0):
+        super().__init__(env)
+        self.potential: Potential = as_potential(potential)
+        self.beta = float(beta)
+        self.gamma = float(gamma)
+        self.autoreset_mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        self._phi = np.zeros(self.num_envs)
+        self._just_done = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        phi = self.potential(obs)
+        reset_mask = (kwargs.get("options") or {}).get("reset_mask")
+        if reset_mask is None:
+            self._phi = phi
+            self._just_done[:] = False
+        else:
+            self._phi = np.where(reset_mask, phi, self._phi)
+            self._just_done &= ~np.asarray(reset_mask)
+        info["potential"] = self._phi.copy()
+        return obs, info
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        obs, reward, term, trunc, info = self.env.step(actions)
+        phi_obs = self.potential(obs)
+        # NOTE: phi of a terminal state is 0 (see the single-env wrapper).
+        phi_next = np.where(term, 0.0, phi_obs)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            # Finished rows already hold their reset obs; s' is in info["final_obs"].
+            phi_next = np.where(trunc, 0.0, phi_next)
+            rows = np.flatnonzero(trunc & ~term)
+            if rows.size:
+                phi_next[rows] = self.potential(np.stack([info["final_obs"][i] for i in rows]))
+        shaping = self.beta * (self.gamma * phi_next - self._phi)
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            shaping = np.where(self._just_done, 0.0, shaping)  # this step only reset them
+            self._just_done = term | trunc
+        # phi(s) of the next step. For rows that just reset this is phi(reset obs);
+        # for a NEXT_STEP terminal row it is unused (its next step is a reset).
+        self._phi = phi_obs
+        info["original_reward"] = np.asarray(reward).copy()
+        info["shaping_reward"] = shaping
+        info["potential"] = phi_next
+        for k in ("original_reward", "shaping_reward", "potential"):
+            info[f"_{k}"] = np.ones(self.num_envs, dtype=bool)
+        return obs, reward + shaping, term, trunc, info
