@@ -71,7 +71,8 @@ class CheckpointMetadata:
     def from_dict(cls, data: dict[str, Any], source: str) -> CheckpointMetadata:
         known = set(cls.__dataclass_fields__)
         required = [
-            k for k, f in cls.__dataclass_fields__.items()
+            k
+            for k, f in cls.__dataclass_fields__.items()
             if f.default is MISSING and f.default_factory is MISSING
         ]
         missing = [k for k in required if k not in data]
@@ -79,7 +80,8 @@ class CheckpointMetadata:
             raise CheckpointError(f"checkpoint metadata {source} lacks fields {missing}.")
         if data.get("format", FORMAT) != FORMAT:
             raise CheckpointError(
-                f"checkpoint {source} has format {data.get('format')!r}; this version reads {FORMAT!r}."
+                f"checkpoint {source} has format {data.get('format')!r}; "
+                f"this version reads {FORMAT!r}."
             )
         return cls(**{k: v for k, v in data.items() if k in known})
 
@@ -180,7 +182,5 @@ def load_checkpoint(
         )
     if env_id is not None and metadata.env_id != env_id and metadata.obs_dim == obs_dim:
         # Same size but another env/mask: applying it would be silently wrong.
-        raise CheckpointError(
-            f"checkpoint {weights} was made for {metadata.env_id}, not {env_id}."
-        )
+        raise CheckpointError(f"checkpoint {weights} was made for {metadata.env_id}, not {env_id}.")
     return Checkpoint(tensors=load_file(str(weights)), metadata=metadata, path=weights)

@@ -1,9 +1,9 @@
 """Potentials: functions of the masked observation used for reward shaping.
 
 A potential maps a batch of observations ``(B, obs_dim)`` to ``(B,)`` values.
-:class:`MLPPotential` evaluates a checkpoint's networks with plain numpy
-matrix products (no torch in the env's hot path); :class:`FunctionPotential`
-adapts a user's ``obs -> float`` callable.
+:class:`MLPPotential` evaluates a checkpoint's networks in numpy (no torch in
+the env's hot path; single rows through a compiled kernel, see ``_kernels``);
+:class:`FunctionPotential` adapts a user's ``obs -> float`` callable.
 """
 
 from __future__ import annotations
@@ -13,19 +13,28 @@ from typing import Protocol
 
 import numpy as np
 
+from confounded_envs import _kernels
 from confounded_envs.checkpoints import Checkpoint
 
 __all__ = ["Potential", "MLPPotential", "FunctionPotential", "as_potential"]
 
 
 class Potential(Protocol):
-    """Batched potential: ``(B, obs_dim) -> (B,)``."""
+    """Batched potential: ``(B, obs_dim) -> (B,)``.
+
+    A user's callable is treated as a scalar ``obs -> float`` function unless it
+    has ``batched = True``, in which case it is called once per batch.
+    """
+
+    batched: bool
 
     def __call__(self, obs: np.ndarray) -> np.ndarray: ...
 
 
 class FunctionPotential:
     """Wrap a scalar ``obs -> float`` callable as a batched :class:`Potential`."""
+
+    batched = True
 
     def __init__(self, fn: Callable[[np.ndarray], float]):
         self.fn = fn
@@ -35,51 +44,77 @@ class FunctionPotential:
 
 
 def _layers(tensors: dict[str, np.ndarray], prefix: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``[(weight (out, in), bias)]`` of the MLP stored under ``prefix``."""
     layers, i = [], 0
     while f"{prefix}.{i}.weight" in tensors:
-        w, b = tensors[f"{prefix}.{i}.weight"], tensors[f"{prefix}.{i}.bias"]
-        layers.append((w, b))
+        layers.append((tensors[f"{prefix}.{i}.weight"], tensors[f"{prefix}.{i}.bias"]))
         i += 1
     if not layers:
         raise ValueError(f"checkpoint has no tensors named '{prefix}.0.weight'")
     return layers
 
 
-def _fuse(heads: list[list[tuple[np.ndarray, np.ndarray]]]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Fuse same-shaped heads into one wider MLP: first layer stacked, the rest block-diagonal.
+class _StackedHeads:
+    """K same-shaped ReLU MLP heads with one output each, run together.
 
-    Why: the single-env hot path evaluates one row at a time, where the cost is
-    the number of numpy calls, not the flops. Two fused 128-wide heads cost one
-    call per layer instead of two.
+    Weights are stacked so each layer is one numpy call for all heads:
+    ``w1 (D, K*H)``, ``ws (L, K, H, H)``, ``wo (K, H)``, in ``(in, out)`` layout.
+    An input affine map ``x -> (x - shift) * scale`` is folded into ``w1``.
     """
-    fused = []
-    for depth in range(len(heads[0])):
-        ws = [h[depth][0] for h in heads]  # torch layout (out, in)
-        bs = [h[depth][1] for h in heads]
-        if depth == 0:
-            w = np.concatenate(ws, axis=0)
-        else:
-            out = sum(x.shape[0] for x in ws)
-            inp = sum(x.shape[1] for x in ws)
-            w = np.zeros((out, inp), dtype=np.float32)
-            r = c = 0
-            for x in ws:
-                w[r : r + x.shape[0], c : c + x.shape[1]] = x
-                r, c = r + x.shape[0], c + x.shape[1]
-        fused.append((np.ascontiguousarray(w.T), np.concatenate(bs)))
-    return fused
 
+    def __init__(self, heads, shift: np.ndarray, scale: np.ndarray, reduce: str):
+        shapes = {tuple(w.shape for w, _ in h) for h in heads}
+        if len(shapes) != 1:
+            raise ValueError(f"potential heads must share one architecture, got {sorted(shapes)}")
+        depth, hdim = len(heads[0]), heads[0][0][0].shape[0]
+        if depth < 2 or heads[0][-1][0].shape[0] != 1:
+            raise ValueError("each head must be an MLP with >= 1 hidden layer and one output")
+        if reduce not in ("min", "mean"):
+            raise ValueError(f"unknown reduce {reduce!r} in the checkpoint's network spec")
+        w1 = np.concatenate([h[0][0].T for h in heads], axis=1).astype(np.float64)
+        b1 = np.concatenate([h[0][1] for h in heads]).astype(np.float64)
+        self.b1 = (b1 - (shift * scale) @ w1).astype(np.float32)
+        self.w1 = (scale[:, None] * w1).astype(np.float32)
+        k = len(heads)
+        self.ws = np.array(
+            [[h[d][0].T for h in heads] for d in range(1, depth - 1)], dtype=np.float32
+        ).reshape(depth - 2, k, hdim, hdim)
+        self.bs = np.array(
+            [[h[d][1] for h in heads] for d in range(1, depth - 1)], dtype=np.float32
+        ).reshape(depth - 2, k, hdim)
+        self.wo = np.array([h[-1][0][0] for h in heads], dtype=np.float32)
+        self.bo = np.array([h[-1][1][0] for h in heads], dtype=np.float32)
+        self.k, self.hdim, self.use_min = k, hdim, reduce == "min"
 
-def _mlp(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """ReLU MLP with weights stored as (in, out)."""
-    for wt, b in layers[:-1]:
-        x = x @ wt
-        x += b
-        np.maximum(x, 0.0, out=x)
-    wt, b = layers[-1]
-    x = x @ wt
-    x += b
-    return x
+    def batch(self, x: np.ndarray) -> np.ndarray:
+        """``(B, D) -> (B,)`` through numpy/BLAS."""
+        h = x.astype(np.float32) @ self.w1
+        h += self.b1
+        np.maximum(h, 0.0, out=h)
+        h = h.reshape(len(x), self.k, self.hdim).transpose(1, 0, 2)  # (K, B, H)
+        for w, b in zip(self.ws, self.bs, strict=True):
+            h = h @ w
+            h += b[:, None, :]
+            np.maximum(h, 0.0, out=h)
+        out = (h @ self.wo[:, :, None])[:, :, 0] + self.bo[:, None]  # (K, B)
+        return out.min(axis=0) if self.use_min else out.mean(axis=0)
+
+    def row(self, x: np.ndarray) -> float:
+        """One ``(D,)`` row; compiled when numba is available."""
+        if _kernels.heads_row is None:
+            return float(self.batch(x[None])[0])
+        return float(
+            _kernels.heads_row(
+                x.astype(np.float32),
+                self.w1,
+                self.b1,
+                self.ws,
+                self.bs,
+                self.wo,
+                self.bo,
+                self.use_min,
+            )
+        )
 
 
 class MLPPotential:
@@ -91,71 +126,81 @@ class MLPPotential:
       (``{head}.{i}.weight`` in torch ``(out, in)`` layout);
     - ``reduce``: ``"min"`` (twin value nets) or ``"mean"`` over heads;
     - ``actor`` (optional): prefix of a tanh-Gaussian policy MLP giving
-      ``[mean, log_std]``; then each head is a Q(s, x) and the potential is
-      ``E_{x ~ pi(s)} reduce_heads Q(s, x)``, estimated with the fixed standard
-      normal samples in the tensor named by ``action_noise`` (deterministic);
+      ``[mean, log_std]``; then each head is a Q(s, x) on ``[s, x]`` and the
+      potential is ``E_{x ~ pi(s)} reduce_heads Q(s, x)``, estimated with the
+      fixed standard-normal samples in the tensor named by ``action_noise``
+      (so the potential is deterministic);
     - ``clip`` (optional): ``[lo, hi]`` bounds applied to the output.
 
+    Observations are normalised with the checkpoint's ``obs_mean``/``obs_std``.
+
     Example:
-        >>> pot = MLPPotential.from_checkpoint(load_checkpoint("causal.safetensors"))  # doctest: +SKIP
+        >>> pot = MLPPotential(load_checkpoint("causal.safetensors"))  # doctest: +SKIP
         >>> pot(obs_batch).shape  # doctest: +SKIP
         (8,)
     """
 
+    batched = True
+
     def __init__(self, ckpt: Checkpoint):
-        meta, t = ckpt.metadata, ckpt.tensors
-        net = meta.network
+        meta, t, net = ckpt.metadata, ckpt.tensors, ckpt.metadata.network
         self.obs_dim = meta.obs_dim
-        self.mean = np.asarray(meta.obs_mean, dtype=np.float32)
-        self.inv_std = (1.0 / np.asarray(meta.obs_std, dtype=np.float32)).astype(np.float32)
+        mean = np.asarray(meta.obs_mean, dtype=np.float64)
+        inv_std = 1.0 / np.asarray(meta.obs_std, dtype=np.float64)
         heads = [_layers(t, h) for h in net["heads"]]
-        self.n_heads = len(heads)
-        self.reduce = net.get("reduce", "mean")
-        if self.reduce not in ("min", "mean"):
-            raise ValueError(f"unknown reduce {self.reduce!r} in checkpoint network spec")
-        self.layers = _fuse(heads)
         self.clip = net.get("clip")
-        self.actor = None
+        self.actor: list[tuple[np.ndarray, np.ndarray]] | None = None
         if net.get("actor"):
-            self.actor = [(np.ascontiguousarray(w.T), b) for w, b in _layers(t, net["actor"])]
+            # Q heads see [normalised obs, action]; only the obs part is normalised.
             self.noise = t[net["action_noise"]].astype(np.float32)  # (K, act_dim)
+            act_dim = self.noise.shape[1]
+            shift = np.concatenate([mean, np.zeros(act_dim)])
+            scale = np.concatenate([inv_std, np.ones(act_dim)])
+            self.heads = _StackedHeads(heads, shift, scale, net.get("reduce", "mean"))
+            self.actor = [(np.ascontiguousarray(w.T), b) for w, b in _layers(t, net["actor"])]
+            self.mean, self.inv_std = mean.astype(np.float32), inv_std.astype(np.float32)
             self.log_std_bounds = tuple(net.get("log_std_bounds", (-5.0, 2.0)))
+        else:
+            self.heads = _StackedHeads(heads, mean, inv_std, net.get("reduce", "mean"))
 
-    @classmethod
-    def from_checkpoint(cls, ckpt: Checkpoint) -> MLPPotential:
-        return cls(ckpt)
-
-    def _heads(self, x: np.ndarray) -> np.ndarray:
-        out = _mlp(x, self.layers)  # (B, n_heads)
-        return out.min(axis=1) if self.reduce == "min" else out.mean(axis=1)
+    def row(self, obs: np.ndarray) -> float:
+        """The potential of one ``(obs_dim,)`` observation (the single-env hot path)."""
+        if self.actor is not None or self.clip is not None:
+            return float(self(obs[None])[0])
+        return self.heads.row(obs)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = (np.asarray(obs, dtype=np.float32) - self.mean) * self.inv_std
-        if self.actor is None:
-            v = self._heads(x)
+        obs = np.asarray(obs)
+        if self.actor is not None:
+            v = self._expected_q(obs)
+        elif len(obs) == 1:
+            v = np.array([self.heads.row(obs[0])])
         else:
-            v = self._expected_q(x)
+            v = self.heads.batch(obs).astype(np.float64)
         if self.clip is not None:
             v = np.clip(v, self.clip[0], self.clip[1])
-        return v.astype(np.float64)
+        return v
 
-    def _expected_q(self, x: np.ndarray) -> np.ndarray:
-        out = _mlp(x, self.actor)
+    def _expected_q(self, obs: np.ndarray) -> np.ndarray:
+        x = (obs.astype(np.float32) - self.mean) * self.inv_std
+        for w, b in self.actor[:-1]:
+            x = np.maximum(x @ w + b, 0.0)
+        w, b = self.actor[-1]
+        out = x @ w + b
         act_dim = self.noise.shape[1]
         mu, log_std = out[:, :act_dim], np.clip(out[:, act_dim:], *self.log_std_bounds)
-        # (B, K, act_dim) actions from the fixed noise: a deterministic Monte Carlo estimate.
         acts = np.tanh(mu[:, None, :] + np.exp(log_std)[:, None, :] * self.noise[None])
         k = self.noise.shape[0]
-        xs = np.repeat(x[:, None, :], k, axis=1)
-        q = self._heads(np.concatenate([xs, acts], axis=-1).reshape(len(x) * k, -1))
-        return q.reshape(len(x), k).mean(axis=1)
+        xs = np.repeat(obs[:, None, :].astype(np.float32), k, axis=1)
+        q = self.heads.batch(np.concatenate([xs, acts], axis=-1).reshape(len(obs) * k, -1))
+        return q.reshape(len(obs), k).mean(axis=1).astype(np.float64)
 
 
 def as_potential(obj: Potential | Callable[[np.ndarray], float] | Checkpoint) -> Potential:
     """Turn a checkpoint, a batched potential or a scalar callable into a :class:`Potential`."""
     if isinstance(obj, Checkpoint):
         return MLPPotential(obj)
-    if isinstance(obj, (MLPPotential, FunctionPotential)):
+    if getattr(obj, "batched", False):
         return obj
     if callable(obj):
         return FunctionPotential(obj)

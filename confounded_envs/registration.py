@@ -86,7 +86,9 @@ def resolve_shaping(
         return None, None
     if not isinstance(shaping, (str, Path)):
         if not callable(shaping):
-            raise ValueError(f"shaping must be None, a method name, a path or a callable, got {shaping!r}")
+            raise ValueError(
+                f"shaping must be None, a method name, a path or a callable, got {shaping!r}"
+            )
         return as_potential(shaping), None
     if isinstance(shaping, str) and shaping in METHODS:
         entry = find_checkpoint(env_id, shaping, registry, checkpoint_dir)
@@ -97,8 +99,11 @@ def resolve_shaping(
                 "checkpoint, registry=FILE or checkpoint_dir=DIR."
             )
         ckpt = load_checkpoint(
-            entry.path, sha256=entry.sha256, metadata_sha256=entry.metadata_sha256,
-            obs_dim=obs_dim, env_id=env_id,
+            entry.path,
+            sha256=entry.sha256,
+            metadata_sha256=entry.metadata_sha256,
+            obs_dim=obs_dim,
+            env_id=env_id,
         )
         return MLPPotential(ckpt), shaping
     path = Path(shaping)
@@ -159,7 +164,9 @@ def make_confounded(
     )
     if potential is None:
         return env
-    return PotentialShapedReward(env, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs)
+    return PotentialShapedReward(
+        env, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs
+    )
 
 
 def make_confounded_vector(
@@ -174,19 +181,19 @@ def make_confounded_vector(
     checkpoint_dir: str | Path | None = None,
     max_episode_steps: int | None = None,
     vectorization: str = "sync",
+    autoreset_mode: str | gym.vector.AutoresetMode = gym.vector.AutoresetMode.NEXT_STEP,
     **base_kwargs: Any,
 ) -> gym.vector.VectorEnv:
     """Vector entry point: masked sub-envs, shaped in one batched potential call.
 
     ``gym.make_vec(ID, n, vectorization_mode="vector_entry_point", shaping=...)``.
-    ``vectorization`` picks ``"sync"`` or ``"async"`` sub-envs.
+    ``vectorization`` picks ``"sync"`` or ``"async"`` sub-envs; ``autoreset_mode`` is
+    Gymnasium's (the shaping follows whichever is chosen).
     """
     mask = tuple(mask)
-    fns = [
-        _SubEnvFactory(base_id, mask, base_kwargs, max_episode_steps) for _ in range(num_envs)
-    ]
+    fns = [_SubEnvFactory(base_id, mask, base_kwargs, max_episode_steps) for _ in range(num_envs)]
     vec_cls = {"sync": gym.vector.SyncVectorEnv, "async": gym.vector.AsyncVectorEnv}[vectorization]
-    envs = vec_cls(fns)
+    envs = vec_cls(fns, autoreset_mode=gym.vector.AutoresetMode(autoreset_mode))
     env_id = env_id or confounded_id(base_id, sorted(mask))
     potential, method = resolve_shaping(
         shaping, env_id, base_id, envs.single_observation_space.shape[0], registry, checkpoint_dir

@@ -135,7 +135,9 @@ def _env_paths(var: str) -> list[str]:
 
 def _from_dir(directory: str | Path, env_id: str, method: str) -> CheckpointEntry | None:
     weights, meta = checkpoint_paths(Path(directory) / env_id / method)
-    return CheckpointEntry(env_id, method, weights) if weights.is_file() and meta.is_file() else None
+    return (
+        CheckpointEntry(env_id, method, weights) if weights.is_file() and meta.is_file() else None
+    )
 
 
 def find_checkpoint(
@@ -168,9 +170,14 @@ def find_checkpoint(
 def fit_command(env_id: str, method: str, task: TaskEntry | None) -> str:
     """The ``potentials.fit`` command that would make the missing checkpoint."""
     name = task.name if task else "<task>"
-    levels = ("human", "cloned", "expert") if task and task.requires else ("simple", "medium", "expert")
+    levels = (
+        ("human", "cloned", "expert") if task and task.requires else ("simple", "medium", "expert")
+    )
     ds = " ".join(f"--dataset confounded/{name}/{lv}-v0" for lv in levels)
-    return f"python -m potentials.fit --env {env_id} --method {method} {ds} --out checkpoints --register"
+    return (
+        f"python -m potentials.fit --env {env_id} --method {method} {ds} "
+        "--out checkpoints --register"
+    )
 
 
 def add_checkpoint_entry(

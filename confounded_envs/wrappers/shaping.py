@@ -40,8 +40,12 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.beta = float(beta)
         self.gamma = float(gamma)
         self._phi = 0.0
+        # Potentials that can score one row directly skip the batch round trip.
+        self._row = getattr(self.potential, "row", None)
 
     def _phi_of(self, obs: np.ndarray) -> float:
+        if self._row is not None:
+            return self._row(obs)
         return float(self.potential(obs[None])[0])
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:

@@ -41,6 +41,7 @@ class VectorPotentialShapedReward(VectorWrapper):
         self.autoreset_mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._phi = np.zeros(self.num_envs)
         self._just_done = np.zeros(self.num_envs, dtype=bool)
+        self._all = np.ones(self.num_envs, dtype=bool)  # the info "_key" masks: every sub-env
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
@@ -76,6 +77,5 @@ class VectorPotentialShapedReward(VectorWrapper):
         info["original_reward"] = np.asarray(reward).copy()
         info["shaping_reward"] = shaping
         info["potential"] = phi_next
-        for k in ("original_reward", "shaping_reward", "potential"):
-            info[f"_{k}"] = np.ones(self.num_envs, dtype=bool)
+        info["_original_reward"] = info["_shaping_reward"] = info["_potential"] = self._all
         return obs, reward + shaping, term, trunc, info
