@@ -10,7 +10,9 @@ precedence:
 3. the environment variables ``CONFOUNDED_ENVS_REGISTRY`` (registry files,
    ``os.pathsep``-separated) and ``CONFOUNDED_ENVS_CHECKPOINTS`` (directories
    laid out as ``DIR/<env_id>/<method>.safetensors``, what ``potentials.fit --out`` writes);
-4. the package's own ``registry.yaml``.
+4. the user registry ``$XDG_CONFIG_HOME/confounded-envs/registry.yaml`` (default
+   ``~/.config/...``), which ``potentials.fit --register`` writes;
+5. the package's own ``registry.yaml``.
 """
 
 from __future__ import annotations
@@ -40,12 +42,19 @@ __all__ = [
     "find_checkpoint",
     "add_checkpoint_entry",
     "fit_command",
+    "user_registry_path",
 ]
 
 METHODS = ("causal", "cql", "trex")
 PACKAGE_DIR = Path(__file__).resolve().parent
 REGISTRY_ENV_VAR = "CONFOUNDED_ENVS_REGISTRY"
 CHECKPOINTS_ENV_VAR = "CONFOUNDED_ENVS_CHECKPOINTS"
+
+
+def user_registry_path() -> Path:
+    """The per-user registry that ``potentials.fit --register`` writes by default."""
+    base = os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config"
+    return Path(base) / "confounded-envs" / "registry.yaml"
 
 
 def confounded_id(base_id: str, mask: tuple[int, ...] | list[int]) -> str:
@@ -156,6 +165,8 @@ def find_checkpoint(
     if checkpoint_dir:
         order.append(("dir", directories.pop(0)))
     order += [("registry", r) for r in registries] + [("dir", d) for d in directories]
+    if user_registry_path().is_file():
+        order.append(("registry", user_registry_path()))
     for kind, src in order:
         entry = (
             load_registry(src).checkpoints.get((env_id, method))
@@ -170,10 +181,11 @@ def find_checkpoint(
 def fit_command(env_id: str, method: str, task: TaskEntry | None) -> str:
     """The ``potentials.fit`` command that would make the missing checkpoint."""
     name = task.name if task else "<task>"
-    levels = (
-        ("human", "cloned", "expert") if task and task.requires else ("simple", "medium", "expert")
-    )
-    ds = " ".join(f"--dataset confounded/{name}/{lv}-v0" for lv in levels)
+    if task and task.requires:  # Adroit: the D4RL data (SAC cannot make it from scratch)
+        ds = " ".join(f"--dataset D4RL/{name}/{lv}-v2" for lv in ("human", "cloned", "expert"))
+    else:
+        levels = ("simple", "medium", "expert")
+        ds = " ".join(f"--dataset confounded/{name}/{lv}-v0" for lv in levels)
     return (
         f"python -m potentials.fit --env {env_id} --method {method} {ds} "
         "--out checkpoints --register"

@@ -181,13 +181,14 @@ def test_unknown_shaping_lists_valid_names():
 
 
 def test_missing_checkpoint_names_fit_command(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
     monkeypatch.delenv(REGISTRY_ENV_VAR, raising=False)
     monkeypatch.delenv(CHECKPOINTS_ENV_VAR, raising=False)
     with pytest.raises(ValueError) as e:
         gym.make("ConfoundedAdroitHandDoor-v1-mask1", shaping="causal")
     msg = str(e.value)
     assert "python -m potentials.fit --env ConfoundedAdroitHandDoor-v1-mask1 --method causal" in msg
-    assert "confounded/door/human-v0" in msg
+    assert "--dataset D4RL/door/human-v2" in msg
 
 
 def test_checkpoint_hash_mismatch_is_refused(tiny_checkpoint_dir, tmp_path):

@@ -1,0 +1,279 @@
+"""The causal upper-bound potential: the paper's Algorithm 1.
+
+Phase 1 fits the environment models on the masked data: a tanh-Gaussian
+behaviour policy ``P(x|s)`` and a Gaussian model of ``s' - s`` given
+``(s, x)``, by maximum likelihood, keeping the states with the best held-out
+loss. Phase 2 regresses twin value networks onto the causal Bellman target
+
+    p * (y + gamma (1 - d) V'(s')) + (1 - p) * (b + gamma (1 - d) V_not)
+
+where ``V'`` is the min of the twin Polyak targets, ``b`` the largest
+normalised reward, ``V_not`` the best value of "the road not taken" (K
+alternative actions from the policy, pushed away from the taken one, their
+next states predicted by the model; never below ``V'(s')``), and ``p`` the
+taken action's density relative to the alternatives'.
+
+Speed: the phase-1 models are frozen in phase 2, so everything they produce
+(``p``, the K predicted next states, the predicted next state of truncated
+steps) is computed once for the whole dataset (:func:`prepare_targets`) and
+phase 2 only runs the value networks: the ``(1 + K) * B`` target rows in one
+fused twin-network call per step. ``fresh_alternatives=True`` redraws the
+alternatives every step instead (the slow reference; same target formula).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from potentials.nets import HeadsMLP, TanhGaussian, polyak_update
+from potentials.normalisation import OfflineArrays
+from potentials.training import FitOutput, Phase, Trainer, minibatches
+
+__all__ = ["CausalConfig", "Prepared", "fit_causal", "prepare_targets", "alternatives"]
+
+
+@dataclass
+class CausalConfig:
+    """Offline hyperparameters; defaults are the paper's (Table "Offline Hyper Parameters")."""
+
+    gamma: float = 0.99
+    """discount of the value bound"""
+    model_epochs: int = 50
+    """phase 1: epochs of the behaviour policy and state-difference model"""
+    value_epochs: int = 200
+    """phase 2: epochs of the value bound"""
+    batch_size: int = 1028
+    """minibatch size (both phases)"""
+    policy_lr: float = 1e-4
+    """Adam learning rate of the behaviour policy P(x|s)"""
+    model_lr: float = 1e-5
+    """Adam learning rate of the state-difference model"""
+    value_lr: float = 1e-4
+    """Adam learning rate of the twin value networks"""
+    weight_decay: float = 1e-5
+    """Adam weight decay of the value networks"""
+    tau: float = 0.005
+    """Polyak rate of the target value networks"""
+    target_update_every: int = 3
+    """steps between Polyak updates of the targets"""
+    hidden: int = 128
+    """width of every hidden layer"""
+    value_layers: int = 4
+    """hidden layers of each value network"""
+    model_layers: int = 3
+    """hidden layers of the policy and the state-difference model"""
+    n_alternatives: int = 25
+    """K: alternative actions drawn for the road not taken"""
+    min_action_gap: float = 0.1
+    """alternatives are pushed at least this far from the taken action in every dim"""
+    log_density_min: float = -50.0
+    """clamp of the log densities in p (lower)"""
+    log_density_max: float = -0.01
+    """clamp of the log densities in p (upper)"""
+    val_fraction: float = 0.05
+    """share of transitions held out to select the phase-1 models"""
+    fresh_alternatives: bool = False
+    """redraw the alternatives every step (slow reference) instead of once"""
+    bf16_targets: bool = False
+    """evaluate the target networks in bfloat16 autocast (CPU AMX); see docs/performance.md"""
+    seed: int = 0
+    """seed of every random draw"""
+
+
+@dataclass
+class Prepared:
+    """Phase-2 inputs made once from the frozen phase-1 models.
+
+    ``p`` (N,) the taken action's relative density, ``s_alt`` (N, K, d) the
+    predicted next states of the alternatives, ``s_next`` (N, d) the next state
+    used for bootstrapping (the model's prediction on truncated steps).
+    """
+
+    p: torch.Tensor
+    s_alt: torch.Tensor
+    s_next: torch.Tensor
+
+
+def _models(d: int, a: int, cfg: CausalConfig) -> tuple[TanhGaussian, TanhGaussian]:
+    policy = TanhGaussian(d, a, cfg.hidden, cfg.model_layers, squash=True)
+    model = TanhGaussian(d + a, d, cfg.hidden, cfg.model_layers, squash=False)
+    return policy, model
+
+
+def _phase1(t, policy, model, cfg: CausalConfig, trainer: Trainer) -> list[dict]:
+    n = len(t["y"])
+    split = torch.randperm(n, generator=torch.Generator().manual_seed(cfg.seed + 1))
+    n_val = max(1, int(cfg.val_fraction * n)) if n > 20 else 0
+    val, train = split[:n_val], split[n_val:]
+    delta = t["s_next"] - t["s"]
+    opt_p = torch.optim.Adam(policy.parameters(), lr=cfg.policy_lr)
+    opt_m = torch.optim.Adam(model.parameters(), lr=cfg.model_lr)
+
+    def losses(idx):
+        sx = torch.cat([t["s"][idx], t["x"][idx]], -1)
+        return -policy.log_prob(t["s"][idx], t["x"][idx]).mean(), \
+            -model.log_prob(sx, delta[idx]).mean()
+
+    def epoch(_: int) -> dict[str, float]:
+        tot_p = tot_m = 0.0
+        batches = minibatches(len(train), cfg.batch_size, trainer.generator)
+        for b in batches:
+            lp, lm = losses(train[b])
+            opt_p.zero_grad()
+            lp.backward()
+            opt_p.step()
+            opt_m.zero_grad()
+            lm.backward()
+            opt_m.step()
+            tot_p, tot_m = tot_p + lp.item(), tot_m + lm.item()
+        with torch.no_grad():
+            vp, vm = losses(val if n_val else train)
+        return {"policy_nll": tot_p / len(batches), "model_nll": tot_m / len(batches),
+                "val_policy_nll": vp.item(), "val_model_nll": vm.item()}
+
+    phase = Phase("phase1_models", cfg.model_epochs, {"policy": policy, "model": model},
+                  {"policy": opt_p, "model": opt_m}, epoch,
+                  select={"policy": "val_policy_nll", "model": "val_model_nll"})
+    return trainer.run(phase)
+
+
+@torch.no_grad()
+def alternatives(policy, model, s, x, cfg: CausalConfig, gen: torch.Generator):
+    """``(p, s_alt)`` for a batch: the relative density and the K alternatives' next states."""
+    mu, log_std = policy.dist(s)
+    lo, hi = cfg.log_density_min, cfg.log_density_max
+    lp_taken = policy.log_prob_from(mu, log_std, x).clamp(lo, hi)
+    k = cfg.n_alternatives
+    eps = torch.randn((k, *mu.shape), generator=gen)
+    x_alt = torch.tanh(mu + log_std.exp() * eps)  # (K, B, a)
+    gap = x_alt - x
+    # NOTE: the road not taken must differ from the taken action: an alternative
+    # within min_action_gap of it (in any dim) is pushed out to the gap, away
+    # from it (upwards on a tie), then clipped to the action bounds.
+    push = torch.where(gap >= 0, 1.0, -1.0) * cfg.min_action_gap
+    x_alt = torch.where(gap.abs() < cfg.min_action_gap, x + push, x_alt).clamp(-1.0, 1.0)
+    lp_alt = policy.log_prob_from(mu, log_std, x_alt).clamp(lo, hi)  # (K, B)
+    # p = exp(lp) / (exp(lp) + exp(mean_k lp_k)), computed stably as a sigmoid.
+    p = torch.sigmoid(lp_taken - lp_alt.mean(0))
+    s_rep = s.expand(k, *s.shape)
+    d_mu, d_log_std = model.dist(torch.cat([s_rep, x_alt], -1))
+    s_alt = s_rep + d_mu + d_log_std.exp() * torch.randn(d_mu.shape, generator=gen)
+    return p, s_alt.transpose(0, 1)  # (B,), (B, K, d)
+
+
+@torch.no_grad()
+def prepare_targets(policy, model, t, cfg: CausalConfig, chunk: int = 8192) -> Prepared:
+    """Everything phase 2 needs from the frozen models, for the whole dataset, once."""
+    gen = torch.Generator().manual_seed(cfg.seed + 2)  # own stream: resumes draw the same
+    ps, alts = [], []
+    for i in range(0, len(t["y"]), chunk):
+        sl = slice(i, i + chunk)
+        p, s_alt = alternatives(policy, model, t["s"][sl], t["x"][sl], cfg, gen)
+        ps.append(p)
+        alts.append(s_alt)
+    # On a truncated (not terminated) step bootstrap from the model's predicted next state.
+    trunc = t["truncated"] & ~t["terminated"]
+    s_next = t["s_next"].clone()
+    if trunc.any():
+        d_mu, _ = model.dist(torch.cat([t["s"][trunc], t["x"][trunc]], -1))
+        s_next[trunc] = t["s"][trunc] + d_mu
+    return Prepared(p=torch.cat(ps), s_alt=torch.cat(alts), s_next=s_next)
+
+
+def _target(target_v, prep_p, s_alt, s_next, y, done, b, vmin, vmax, cfg: CausalConfig):
+    bsz, k, d = s_alt.shape
+    rows = torch.cat([s_next, s_alt.reshape(bsz * k, d)])
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16_targets):
+        v = target_v(rows)
+    v = v.float().min(0).values.clamp(vmin, vmax)  # twin min
+    v_next, v_alt = v[:bsz], v[bsz:].reshape(bsz, k)
+    v_not = torch.maximum(v_alt.max(1).values, v_next)
+    cont = cfg.gamma * (1.0 - done)
+    target = prep_p * (y + cont * v_next) + (1 - prep_p) * (b + cont * v_not)
+    return target.clamp(vmin, vmax)
+
+
+def fit_value(
+    t: dict[str, torch.Tensor],
+    prep: Prepared | None,
+    cfg: CausalConfig,
+    trainer: Trainer,
+    b: float,
+    vmin: float,
+    vmax: float,
+    models: tuple[TanhGaussian, TanhGaussian] | None = None,
+) -> tuple[HeadsMLP, list[dict]]:
+    """Phase 2: twin value networks onto the causal Bellman target.
+
+    ``prep`` holds the precomputed model outputs; with ``fresh_alternatives``
+    they are drawn per batch from ``models`` instead (reference path).
+    """
+    torch.manual_seed(cfg.seed + 3)  # network init
+    d = t["s"].shape[1]
+    v = HeadsMLP(d, 2, cfg.hidden, cfg.value_layers)
+    v_target = HeadsMLP(d, 2, cfg.hidden, cfg.value_layers)
+    v_target.load_state_dict(v.state_dict())
+    v_target.requires_grad_(False)
+    opt = torch.optim.Adam(v.parameters(), lr=cfg.value_lr, weight_decay=cfg.weight_decay)
+    done = t["terminated"].float()
+    n = len(t["y"])
+    n_batches = (n + cfg.batch_size - 1) // cfg.batch_size
+    fresh_gen = torch.Generator().manual_seed(cfg.seed + 4)
+
+    def epoch(ep: int) -> dict[str, float]:
+        tot, v_mean = 0.0, 0.0
+        for i, idx in enumerate(minibatches(n, cfg.batch_size, trainer.generator)):
+            if prep is None:
+                p, s_alt = alternatives(*models, t["s"][idx], t["x"][idx], cfg, fresh_gen)
+                s_next = t["s_next"][idx]
+            else:
+                p, s_alt, s_next = prep.p[idx], prep.s_alt[idx], prep.s_next[idx]
+            with torch.no_grad():
+                y_t = _target(v_target, p, s_alt, s_next, t["y"][idx], done[idx],
+                              b, vmin, vmax, cfg)
+            pred = v(t["s"][idx])  # (2, B)
+            loss = 0.5 * (pred - y_t).pow(2).mean(1).sum()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if (ep * n_batches + i + 1) % cfg.target_update_every == 0:
+                polyak_update(v_target, v, cfg.tau)
+            tot += loss.item()
+            v_mean += pred.detach().min(0).values.mean().item()
+        return {"value_loss": tot / n_batches, "mean_value": v_mean / n_batches}
+
+    phase = Phase("phase2_value", cfg.value_epochs, {"v": v, "v_target": v_target}, {"v": opt},
+                  epoch)
+    return v, trainer.run(phase)
+
+
+def fit_causal(
+    arrays: OfflineArrays, cfg: CausalConfig, run_dir: str | Path, progress: bool = True,
+    reward_bound: float | None = None,
+) -> FitOutput:
+    """Both phases on normalised arrays.
+
+    ``reward_bound`` is ``b`` in the arrays' (normalised) units; default: max ``y``.
+    """
+    torch.manual_seed(cfg.seed)
+    t = arrays.tensors()
+    trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress)
+    policy, model = _models(t["s"].shape[1], t["x"].shape[1], cfg)
+    hist1 = _phase1(t, policy, model, cfg, trainer)
+    policy.requires_grad_(False)
+    model.requires_grad_(False)
+    y = t["y"]
+    b = float(y.max()) if reward_bound is None else float(reward_bound)
+    vmin, vmax = float(y.min()) / (1 - cfg.gamma), max(b, float(y.max())) / (1 - cfg.gamma)
+    prep = None if cfg.fresh_alternatives else prepare_targets(policy, model, t, cfg)
+    v, hist2 = fit_value(t, prep, cfg, trainer, b, vmin, vmax, models=(policy, model))
+    return FitOutput(
+        tensors=v.export(["v0", "v1"]),
+        network={"heads": ["v0", "v1"], "reduce": "min", "clip": [vmin, vmax]},
+        history={"phase1_models": hist1, "phase2_value": hist2},
+        extras={"b": b, "clip": [vmin, vmax], "value": v, "policy": policy, "model": model},
+    )

@@ -1,0 +1,285 @@
+"""Finding, fetching and writing Minari datasets (local first; the remote only when asked).
+
+Dataset IDs made by ``potentials.collect`` are ``confounded/<name>/<level>-v0``,
+``<name>`` being the task's short name in ``registry.yaml`` (``hopper``,
+``halfcheetah``, ...). Official Minari IDs (``mujoco/hopper/expert-v0``,
+``D4RL/door/human-v2``) work the same way once they are in the local Minari
+directory (``$MINARI_DATASETS_PATH``, default ``~/.minari/datasets``).
+``download=True`` tries Minari's remote, and fails within seconds when it is not
+reachable.
+
+This module imports neither torch nor stable-baselines3.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlparse
+
+import gymnasium as gym
+import minari
+import numpy as np
+from minari.data_collector import EpisodeBuffer
+from minari.storage.datasets_root_dir import get_dataset_path
+
+from confounded_envs.registry import package_registry
+
+__all__ = [
+    "NAMESPACE",
+    "ADROIT_DATASETS",
+    "DatasetNotFoundError",
+    "DatasetUnreachableError",
+    "dataset_id",
+    "datasets_root",
+    "is_local",
+    "collect_command",
+    "local_command",
+    "remote_endpoint",
+    "fetch_dataset",
+    "episode_field",
+    "write_dataset",
+]
+
+NAMESPACE = "confounded"
+# SAC does not learn the Adroit hands from scratch at our budgets; use D4RL's.
+ADROIT_DATASETS = {
+    "AdroitHandDoor-v1": ("D4RL/door/human-v2", "D4RL/door/cloned-v2", "D4RL/door/expert-v2"),
+    "AdroitHandRelocate-v1": (
+        "D4RL/relocate/human-v2",
+        "D4RL/relocate/cloned-v2",
+        "D4RL/relocate/expert-v2",
+    ),
+}
+DEFAULT_TIMEOUT_S = 5.0
+
+
+class DatasetNotFoundError(FileNotFoundError):
+    """A dataset is not in the local Minari directory (and was not, or could not be, downloaded)."""
+
+
+class DatasetUnreachableError(DatasetNotFoundError):
+    """``download=True`` but Minari's remote cannot be reached (offline, firewall, ...)."""
+
+
+def dataset_id(base_id: str, level: str, version: int = 0) -> str:
+    """``("Hopper-v5", "expert")`` -> ``"confounded/hopper/expert-v0"`` (registry.yaml's name)."""
+    task = package_registry().task(base_id)
+    name = task.name if task else base_id.split("-")[0].lower()
+    return f"{NAMESPACE}/{name}/{level}-v{version}"
+
+
+def datasets_root() -> Path:
+    """The local Minari directory searched: ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``."""
+    return Path(get_dataset_path())
+
+
+def is_local(dataset_id: str) -> bool:
+    return (Path(get_dataset_path(dataset_id)) / "data").is_dir()
+
+
+def _parse(dataset_id: str) -> tuple[str | None, str | None, str]:
+    """``confounded/hopper/expert-v0`` -> (namespace, name, level)."""
+    parts = dataset_id.split("/")
+    level = parts[-1].rsplit("-v", 1)[0]
+    namespace = parts[0] if len(parts) >= 2 else None
+    name = parts[-2] if len(parts) >= 2 else None
+    return namespace, name, level
+
+
+def _base_id_for(name: str | None) -> str | None:
+    for base_id, task in package_registry().tasks.items():
+        if task.name == name:
+            return base_id
+    return None
+
+
+def local_command(dataset_id: str) -> str | None:
+    """The ``potentials.collect`` command that makes ``dataset_id`` (or our equivalent of an
+    official ID) locally; ``None`` for the D4RL Adroit data, which we do not make."""
+    namespace, name, level = _parse(dataset_id)
+    base_id = _base_id_for(name)
+    if base_id in ADROIT_DATASETS or namespace == "D4RL":
+        return None
+    task = base_id or "<task, e.g. Hopper-v5>"
+    if namespace and namespace != NAMESPACE:  # official ID (mujoco/hopper/expert-v0)
+        return f"python -m potentials.collect --task {task} --levels simple,medium,expert"
+    if level.startswith("tiny"):
+        extra = "" if level == "tiny" else f" --levels {level}"
+        return f"python -m potentials.collect --task {task} --tiny{extra}"
+    if level in ("simple", "medium", "expert"):  # the three come from one SAC run
+        return f"python -m potentials.collect --task {task} --levels simple,medium,expert"
+    return f"python -m potentials.collect --task {task} --levels {level}"
+
+
+def collect_command(dataset_id: str) -> str:
+    """How to get ``dataset_id``: the local command, and/or ``--download`` for official IDs."""
+    namespace, _, _ = _parse(dataset_id)
+    local = local_command(dataset_id)
+    download = f"python -m potentials.collect --download {dataset_id}"
+    if local is None:
+        return download
+    if namespace and namespace != NAMESPACE:
+        return f"{download}  (or make our own equivalent: {local})"
+    return local
+
+
+def _root_description() -> str:
+    root = datasets_root()
+    how = "$MINARI_DATASETS_PATH" if os.environ.get("MINARI_DATASETS_PATH") else "default"
+    return f"{root} ({how})"
+
+
+def remote_endpoint() -> tuple[str, int, str]:
+    """(host, port, remote) of Minari's remote: ``$MINARI_REMOTE`` (default ``hf://farama-minari``).
+
+    For ``hf://`` remotes the host comes from ``$HF_ENDPOINT`` (default huggingface.co).
+    """
+    from minari.storage.remotes import DEFAULT_REMOTE
+
+    remote = os.environ.get("MINARI_REMOTE", DEFAULT_REMOTE)
+    kind = remote.split("://", 1)[0]
+    url = (
+        os.environ.get("HF_ENDPOINT", "https://huggingface.co")
+        if kind == "hf"
+        else "https://storage.googleapis.com"
+    )
+    u = urlparse(url)
+    return u.hostname or "huggingface.co", u.port or (80 if u.scheme == "http" else 443), remote
+
+
+def _unreachable(dataset_id: str, why: str) -> DatasetUnreachableError:
+    local = local_command(dataset_id)
+    instead = (
+        f"Without network access make the data locally instead:\n  {local}\n"
+        if local
+        else "It cannot be made locally (SAC does not learn the Adroit hands from scratch); "
+        "copy the dataset directory from a machine with network access into "
+    )
+    where = "(local datasets are looked up in " if local else ""
+    return DatasetUnreachableError(
+        f"dataset {dataset_id!r} is not reachable: {why}. {instead}{where}"
+        f"{_root_description()}{')' if local else ''}."
+    )
+
+
+def fetch_dataset(
+    dataset_id: str, download: bool = False, timeout: float = DEFAULT_TIMEOUT_S
+) -> minari.MinariDataset:
+    """Load ``dataset_id`` from the local Minari directory; download it only if ``download``.
+
+    Raises:
+        DatasetNotFoundError: not local and ``download`` is false; the message names the
+            dataset, the directory searched and the command that makes it.
+        DatasetUnreachableError: ``download`` but the remote does not answer within
+            ``timeout`` seconds, or the download fails.
+    """
+    if is_local(dataset_id):
+        return minari.load_dataset(dataset_id)
+    if not download:
+        raise DatasetNotFoundError(
+            f"dataset {dataset_id!r} is not in the local Minari directory "
+            f"{_root_description()}. Make it with\n  {collect_command(dataset_id)}\n"
+            "(with MINARI_DATASETS_PATH set to the same directory), or, for an official "
+            "Minari ID, pass --download / download=True where the Minari remote is reachable."
+        )
+    host, port, remote = remote_endpoint()
+    proxy = os.environ.get("HTTPS_PROXY") or os.environ.get("https_proxy")
+    probe = (host, port)
+    if proxy:  # through a proxy, the proxy is what must answer
+        u = urlparse(proxy if "://" in proxy else f"http://{proxy}")
+        probe = (u.hostname or host, u.port or 8080)
+    try:
+        socket.create_connection(probe, timeout=timeout).close()
+    except OSError as e:
+        via = f" via proxy {probe[0]}:{probe[1]}" if proxy else ""
+        raise _unreachable(
+            dataset_id, f"Minari's remote {remote} ({host}:{port}{via}) did not answer ({e})"
+        ) from None
+    try:
+        minari.download_dataset(dataset_id)
+    except ImportError as e:
+        raise _unreachable(dataset_id, f"{e} (downloads need pip install 'minari[hf]')") from None
+    except Exception as e:  # network errors of the remote's client, unknown remote IDs
+        raise _unreachable(dataset_id, f"the download failed: {type(e).__name__}: {e}") from None
+    return minari.load_dataset(dataset_id)
+
+
+def episode_field(episode: Any, name: str) -> np.ndarray:
+    """``episode[name]`` for a mapping, ``episode.name`` for Minari's ``EpisodeData``."""
+    value = episode[name] if isinstance(episode, Mapping) else getattr(episode, name)
+    return np.asarray(value)
+
+
+def write_dataset(
+    dataset_id: str,
+    episodes: Sequence[Mapping[str, np.ndarray]] | Iterable[Any],
+    env: str | gym.Env,
+    *,
+    algorithm_name: str,
+    description: str,
+    author: str = "confounded-envs potentials.collect",
+    ref_min_score: float | None = None,
+    ref_max_score: float | None = None,
+    metadata: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
+) -> minari.MinariDataset:
+    """Write episodes as a Minari dataset without ``DataCollector`` (which needs jax).
+
+    Each episode has ``observations`` (T+1 rows: the reset observation and every next
+    observation), ``actions``, ``rewards``, ``terminations``, ``truncations`` (T rows) and
+    optionally ``seed``. ``env`` is the base task (ID or env), used for both
+    ``env_spec`` and ``eval_env_spec``. ``metadata`` is added to the dataset's metadata
+    (budget, seeds, ...). Reference scores are stored when ``ref_max_score`` is given.
+    """
+    if is_local(dataset_id) or Path(get_dataset_path(dataset_id)).exists():
+        if not overwrite:
+            raise FileExistsError(
+                f"dataset {dataset_id!r} already exists in {_root_description()}; "
+                "pass overwrite=True (--overwrite) to replace it."
+            )
+        minari.delete_dataset(dataset_id)
+    buffers = []
+    for i, ep in enumerate(episodes):
+        seed = ep.get("seed") if isinstance(ep, Mapping) else None
+        obs = episode_field(ep, "observations").astype(np.float64, copy=False)
+        T = len(episode_field(ep, "rewards"))
+        if obs.shape[0] != T + 1:
+            raise ValueError(
+                f"episode {i} of {dataset_id}: observations has {obs.shape[0]} rows, expected "
+                f"{T + 1} (T+1 for T={T} steps: the reset observation, then one per step)."
+            )
+        buffers.append(
+            EpisodeBuffer(
+                id=i,
+                seed=None if seed is None else int(seed),
+                observations=obs,
+                actions=episode_field(ep, "actions").astype(np.float32, copy=False),
+                rewards=episode_field(ep, "rewards").astype(np.float64, copy=False),
+                terminations=episode_field(ep, "terminations").astype(bool, copy=False),
+                truncations=episode_field(ep, "truncations").astype(bool, copy=False),
+            )
+        )
+    if not buffers:
+        raise ValueError(f"no episodes to write for {dataset_id}.")
+    spec = env if isinstance(env, str) else env.spec
+    dataset = minari.create_dataset_from_buffers(
+        dataset_id=dataset_id,
+        buffer=buffers,
+        env=spec,
+        eval_env=spec,
+        algorithm_name=algorithm_name,
+        author=author,
+        author_email="n/a",
+        code_permalink="potentials/collect.py (confounded-envs)",
+        ref_min_score=ref_min_score,
+        ref_max_score=ref_max_score,
+        num_episodes_average_score=int((metadata or {}).get("ref_episodes", 100)),
+        description=description,
+    )
+    if metadata:
+        dataset.storage.update_metadata(dict(metadata))
+    return minari.load_dataset(dataset_id)

@@ -1,0 +1,65 @@
+"""Checkpoint writing: a fit's tensors plus the metadata that makes it reproducible.
+
+The format is ``confounded_envs.checkpoints`` (safetensors + JSON); this adds
+what only the fitting side knows: the normalisation, datasets, config, losses.
+"""
+
+from __future__ import annotations
+
+import platform
+from dataclasses import asdict
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import confounded_envs
+from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
+from potentials.normalisation import Normaliser, RewardScale
+from potentials.training import FitOutput
+
+__all__ = ["checkpoint_stem", "write_checkpoint"]
+
+
+def checkpoint_stem(out_dir: str | Path, env_id: str, method: str) -> Path:
+    """``<out>/<env_id>/<method>``: the layout ``gym.make(..., checkpoint_dir=out)`` reads."""
+    return Path(out_dir) / env_id / method
+
+
+def _final(history: dict[str, list[dict[str, float]]]) -> dict[str, Any]:
+    return {phase: rows[-1] for phase, rows in history.items() if rows}
+
+
+def write_checkpoint(
+    out_dir: str | Path,
+    *,
+    method: str,
+    tr,
+    fit: FitOutput,
+    norm: Normaliser,
+    scale: RewardScale,
+    config: Any,
+    gamma: float,
+    metrics: dict[str, Any] | None = None,
+) -> Path:
+    """Write the checkpoint of ``fit`` for ``tr`` (the :class:`Transitions` it was fit on)."""
+    meta = CheckpointMetadata(
+        method=method,
+        env_id=tr.env_id,
+        base_id=tr.base_id,
+        mask=list(tr.mask),
+        obs_dim=int(tr.obs.shape[1]),
+        base_obs_dim=int(tr.obs.shape[1] + tr.hidden_obs.shape[1]),
+        network=fit.network,
+        obs_mean=norm.mean.tolist(),
+        obs_std=norm.std.tolist(),
+        reward_normalisation=scale.as_dict(),
+        gamma=gamma,
+        datasets=list(tr.dataset_ids),
+        hyperparameters=asdict(config),
+        metrics={"final": _final(fit.history), "n_transitions": len(tr), **(metrics or {})},
+        package_version=confounded_envs.__version__,
+        created=datetime.now(timezone.utc).isoformat(timespec="seconds")
+        + f" on {platform.node() or 'unknown'}",
+    )
+    weights, _ = save_checkpoint(checkpoint_stem(out_dir, tr.env_id, method), fit.tensors, meta)
+    return weights

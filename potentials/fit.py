@@ -1,0 +1,189 @@
+"""``python -m potentials.fit``: offline data -> a potential checkpoint the env loads.
+
+Example:
+    python -m potentials.fit --env ConfoundedHopper-v5-mask2 --method causal \\
+        --dataset confounded/hopper/simple-v0 --dataset confounded/hopper/medium-v0 \\
+        --dataset confounded/hopper/expert-v0 --out checkpoints --register
+
+writes ``checkpoints/ConfoundedHopper-v5-mask2/causal.{safetensors,json}`` (and the
+fit's snapshots and CSV logs in ``causal.run/``), prints the ``registry.yaml``
+entry, and with ``--register`` adds it to the user registry so that
+``gym.make("ConfoundedHopper-v5-mask2", shaping="causal")`` uses it. Started
+again with the same command, a killed fit resumes from its last epoch.
+``python -m potentials.fit --method cql --help`` lists the method's flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import importlib
+import inspect
+import json
+import sys
+import textwrap
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+__all__ = ["METHOD_SPECS", "fit", "evaluate_checkpoint", "main"]
+
+# method -> (module, config class, fit function); imported lazily (torch is heavy).
+METHOD_SPECS = {
+    "causal": ("potentials.causal", "CausalConfig", "fit_causal"),
+    "cql": ("potentials.cql", "CQLConfig", "fit_cql"),
+    "trex": ("potentials.trex", "TREXConfig", "fit_trex"),
+}
+
+
+def method(name: str) -> tuple[type, Callable]:
+    if name not in METHOD_SPECS:
+        raise ValueError(f"unknown method {name!r}; choose one of {list(METHOD_SPECS)}")
+    mod, cfg, fn = METHOD_SPECS[name]
+    m = importlib.import_module(mod)
+    return getattr(m, cfg), getattr(m, fn)
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings of a dataclass (the string literal under each field)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    docs = {}
+    for a, b in zip(body, body[1:], strict=False):
+        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) \
+                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str):
+            docs[a.target.id] = b.value.value.strip()
+    return docs
+
+
+def _add_config_flags(p: argparse.ArgumentParser, cls: type) -> None:
+    g = p.add_argument_group(f"{cls.__name__} (the method's hyperparameters)")
+    docs = field_docs(cls)
+    for f in dataclasses.fields(cls):
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default
+        help_ = f"{docs.get(f.name, '')} (default: {default})"
+        if isinstance(default, bool):
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_)
+        else:
+            kind = type(default) if default is not None else float
+            g.add_argument(flag, type=kind, default=default, help=help_)
+
+
+def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--method", default="causal")
+    known, _ = pre.parse_known_args(argv)
+    p = argparse.ArgumentParser(
+        prog="python -m potentials.fit", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--env", required=True, help="confounded env ID, e.g. ConfoundedHopper-v5-mask2")
+    p.add_argument("--method", choices=list(METHOD_SPECS), default="causal", help="potential")
+    p.add_argument("--dataset", action="append", required=True,
+                   help="Minari dataset ID; repeat to pool several (e.g. simple, medium, expert)")
+    p.add_argument("--out", type=Path, default=Path("checkpoints"),
+                   help="output dir: <out>/<env>/<method>.{safetensors,json} and <method>.run/")
+    p.add_argument("--register", nargs="?", const="user", default=None, metavar="REGISTRY",
+                   help="add the checkpoint to a registry file (no value: the user registry)")
+    p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--download", action="store_true", help="try Minari's remote for missing data")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    cls, _ = method(known.method if known.method in METHOD_SPECS else "causal")
+    _add_config_flags(p, cls)
+    args = p.parse_args(argv)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    cfg = cls(**{k: v for k, v in vars(args).items() if k in fields})
+    return args, cfg
+
+
+def _rtg_normalised(tr, scale, gamma: float) -> np.ndarray:
+    """Discounted return-to-go of the normalised rewards (what the bound is compared with)."""
+    y = (tr.rewards.astype(np.float64) - scale.mean) / scale.std
+    out = np.empty_like(y)
+    acc, ep = 0.0, None
+    for i in range(len(y) - 1, -1, -1):
+        if tr.episode[i] != ep:
+            acc, ep = 0.0, tr.episode[i]
+        acc = y[i] + gamma * acc
+        out[i] = acc
+    return out
+
+
+def evaluate_checkpoint(weights: Path, tr, scale, gamma: float) -> dict[str, Any]:
+    """Apply the written checkpoint exactly as the env does and summarise it on the data.
+
+    Per dataset: the mean potential and the mean normalised discounted
+    return-to-go; overall: the share of states whose potential is at least the
+    return-to-go (an upper bound should hold on the large majority).
+    """
+    from confounded_envs.checkpoints import load_checkpoint
+    from confounded_envs.potential import MLPPotential
+
+    pot = MLPPotential(load_checkpoint(weights))
+    phi = np.concatenate([pot(tr.obs[i : i + 65536]) for i in range(0, len(tr), 65536)])
+    rtg = _rtg_normalised(tr, scale, gamma)
+    per = {}
+    for k, ds in enumerate(tr.dataset_ids):
+        sel = tr.dataset_index == k
+        per[ds] = {"mean_potential": float(phi[sel].mean()), "mean_rtg": float(rtg[sel].mean()),
+                   "share_potential_ge_rtg": float((phi[sel] >= rtg[sel]).mean())}
+    return {"finite": bool(np.isfinite(phi).all()), "per_dataset": per,
+            "share_potential_ge_rtg": float((phi >= rtg).mean())}
+
+
+def fit(env_id: str, method_name: str, dataset_ids: Sequence[str], cfg: Any, out: Path,
+        progress: bool = True, download: bool = False) -> tuple[Path, dict[str, Any]]:
+    """Load, normalise, fit, write the checkpoint and evaluate it; returns (weights, metrics)."""
+    from potentials.data import load_transitions
+    from potentials.export import checkpoint_stem, write_checkpoint
+    from potentials.normalisation import normalise
+
+    _, fit_fn = method(method_name)
+    tr = load_transitions(dataset_ids, env_id, download=download)
+    arrays, norm, scale = normalise(tr)
+    run_dir = checkpoint_stem(out, env_id, method_name).with_suffix(".run")
+    result = fit_fn(arrays, cfg, run_dir, progress=progress)
+    gamma = getattr(cfg, "gamma", 0.99)
+    weights = write_checkpoint(out, method=method_name, tr=tr, fit=result, norm=norm,
+                               scale=scale, config=cfg, gamma=gamma)
+    metrics = evaluate_checkpoint(weights, tr, scale, gamma)
+    (run_dir / "evaluation.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return weights, metrics
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args, cfg = parse_args(argv)
+    import torch
+
+    from confounded_envs.registry import add_checkpoint_entry, user_registry_path
+    from potentials.training import resolve_device
+
+    torch.set_num_threads(args.threads)
+    if resolve_device(args.device).type != "cpu":
+        torch.set_default_device(resolve_device(args.device))
+    weights, metrics = fit(args.env, args.method, args.dataset, cfg, args.out,
+                           progress=not args.no_progress, download=args.download)
+    print(f"wrote {weights} and {weights.with_suffix('.json')}")
+    print(json.dumps(metrics, indent=2))
+    if args.register:
+        reg = user_registry_path() if args.register == "user" else Path(args.register)
+        entry = add_checkpoint_entry(reg, args.env, args.method, weights)
+        print(f"registered in {reg}")
+    else:
+        from confounded_envs.checkpoints import sha256_file
+
+        entry = {"path": str(weights), "sha256": sha256_file(weights),
+                 "metadata_sha256": sha256_file(weights.with_suffix(".json"))}
+    print("registry.yaml entry:\n" + yaml.safe_dump(
+        {"checkpoints": {args.env: {args.method: entry}}}, sort_keys=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,136 @@
+"""Networks shared by every potential method, and their export to checkpoint tensors.
+
+- :class:`HeadsMLP`: K same-shaped ReLU MLPs (twin V, twin Q, one reward net)
+  stored as stacked weights, so all heads run in one batched matmul per layer.
+- :class:`TanhGaussian`: a Gaussian over pre-tanh values, conditioned on its
+  input: the behaviour policy ``P(x|s)`` (on tanh-squashed actions), the SAC/CQL
+  actor, and (without the tanh) the state-difference model ``P(s' - s | s, x)``.
+
+Both export to the checkpoint layout of ``confounded_envs.potential``
+(``{prefix}.{i}.weight`` in torch ``(out, in)`` order).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = ["HeadsMLP", "TanhGaussian", "mlp", "export_sequential", "polyak_update"]
+
+LOG_STD_BOUNDS = (-5.0, 2.0)
+
+
+def mlp(in_dim: int, out_dim: int, hidden: int, layers: int) -> nn.Sequential:
+    """``layers`` hidden ReLU layers of width ``hidden``."""
+    mods: list[nn.Module] = []
+    d = in_dim
+    for _ in range(layers):
+        mods += [nn.Linear(d, hidden), nn.ReLU()]
+        d = hidden
+    mods.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*mods)
+
+
+def export_sequential(net: nn.Sequential, prefix: str) -> dict[str, np.ndarray]:
+    """Tensors of the Linear layers of ``net`` as ``{prefix}.{i}.weight|bias``."""
+    linears = [m for m in net if isinstance(m, nn.Linear)]
+    out = {}
+    for i, lin in enumerate(linears):
+        out[f"{prefix}.{i}.weight"] = lin.weight.detach().cpu().numpy()
+        out[f"{prefix}.{i}.bias"] = lin.bias.detach().cpu().numpy()
+    return out
+
+
+class HeadsMLP(nn.Module):
+    """K ReLU MLPs with scalar outputs, evaluated together: ``(B, D) -> (K, B)``.
+
+    Why stacked weights and ``baddbmm``: twin networks evaluated one after the
+    other cost two passes of kernel launches and memory traffic; one batched
+    matmul per layer does both heads at once. The same layout runs the
+    ``(1 + K_alt) * B`` rows of the causal target in a single call.
+    """
+
+    def __init__(self, in_dim: int, heads: int, hidden: int, layers: int):
+        super().__init__()
+        sizes = [in_dim] + [hidden] * layers + [1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+            w = torch.empty(heads, a, b)
+            bias = torch.empty(heads, 1, b)
+            for k in range(heads):  # nn.Linear's default init, per head
+                lin = nn.Linear(a, b)
+                w[k] = lin.weight.detach().T
+                bias[k, 0] = lin.bias.detach()
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(bias))
+        self.heads = heads
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = x.unsqueeze(0).expand(self.heads, *x.shape)
+        n = len(self.weights)
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = torch.baddbmm(b, h, w)
+            if i < n - 1:
+                h = torch.relu(h)
+        return h.squeeze(-1)
+
+    def export(self, names: list[str]) -> dict[str, np.ndarray]:
+        out = {}
+        for k, name in enumerate(names):
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                out[f"{name}.{i}.weight"] = w[k].detach().T.contiguous().cpu().numpy()
+                out[f"{name}.{i}.bias"] = b[k, 0].detach().cpu().numpy()
+        return out
+
+
+class TanhGaussian(nn.Module):
+    """Diagonal Gaussian ``N(mu(c), sigma(c))`` over ``u``, optionally squashed ``x = tanh(u)``.
+
+    ``log_prob(c, x)`` is the density of ``x`` itself (with the tanh Jacobian
+    when squashed), which is what ``P(x|s)`` in the causal target needs.
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, hidden: int, layers: int, squash: bool):
+        super().__init__()
+        self.net = mlp(in_dim, 2 * out_dim, hidden, layers)
+        self.out_dim = out_dim
+        self.squash = squash
+
+    def dist(self, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, log_std = self.net(c).chunk(2, dim=-1)
+        return mu, log_std.clamp(*LOG_STD_BOUNDS)
+
+    def log_prob_from(self, mu, log_std, x: torch.Tensor) -> torch.Tensor:
+        """Log density of ``x`` given the distribution's parameters (broadcasting)."""
+        if self.squash:
+            x = x.clamp(-1 + 1e-6, 1 - 1e-6)
+            u = torch.atanh(x)
+        else:
+            u = x
+        z = (u - mu) * torch.exp(-log_std)
+        lp = (-0.5 * z.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        if self.squash:
+            lp = lp - torch.log1p(-x.pow(2) + 1e-6).sum(-1)
+        return lp
+
+    def log_prob(self, c: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return self.log_prob_from(*self.dist(c), x)
+
+    def sample(self, c: torch.Tensor, n: int | None = None, generator=None):
+        """Reparametrised sample(s) and their log densities; ``n`` adds a leading axis."""
+        mu, log_std = self.dist(c)
+        shape = (n, *mu.shape) if n else mu.shape
+        eps = torch.randn(shape, generator=generator, device=mu.device, dtype=mu.dtype)
+        u = mu + log_std.exp() * eps
+        x = torch.tanh(u) if self.squash else u
+        return x, self.log_prob_from(mu, log_std, x)
+
+
+@torch.no_grad()
+def polyak_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+    for t, o in zip(target.parameters(), online.parameters(), strict=True):
+        t.lerp_(o, tau)

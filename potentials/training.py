@@ -1,0 +1,163 @@
+"""The training loop shared by every method: epochs, snapshots, resume, logs.
+
+A fit is one or more :class:`Phase` objects run by a :class:`Trainer` in a run
+directory. After every epoch the trainer writes ``<phase>.pt`` (module and
+optimiser states, the random generator, the history and the best states so
+far) atomically, and ``<phase>.csv`` (one row of losses per epoch). Started
+again with the same config, a killed fit resumes after its last finished epoch
+and ends with the same weights as an uninterrupted one: every random draw
+comes from the trainer's generator, whose state is in the snapshot.
+
+Snapshots hold tensors and plain Python values only and are read with
+``torch.load(weights_only=True)``: no pickled objects.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+__all__ = ["FitOutput", "Phase", "Trainer", "resolve_device", "ConfigMismatch", "minibatches"]
+
+
+class ConfigMismatch(ValueError):
+    """The run directory holds a fit made with another configuration."""
+
+
+def resolve_device(device: str = "auto") -> torch.device:
+    """``"auto"``: CUDA when present, else CPU."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+@dataclass
+class FitOutput:
+    """What a method's ``fit`` returns: the potential's tensors and how they combine.
+
+    ``network`` is the checkpoint's network spec (see
+    ``confounded_envs.potential.MLPPotential``); ``history`` the per-epoch
+    losses of each phase; ``extras`` method-specific objects (not saved).
+    """
+
+    tensors: dict[str, Any]
+    network: dict[str, Any]
+    history: dict[str, list[dict[str, float]]]
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Phase:
+    """One stage of a fit.
+
+    ``epoch_fn(epoch)`` trains one epoch and returns its mean losses;
+    ``select`` maps a module name to the metric whose minimum picks the state
+    kept for it (e.g. the behaviour policy by its validation loss); modules
+    not in ``select`` keep their last state.
+    """
+
+    name: str
+    epochs: int
+    modules: dict[str, nn.Module]
+    optimizers: dict[str, torch.optim.Optimizer]
+    epoch_fn: Callable[[int], dict[str, float]]
+    select: dict[str, str] = field(default_factory=dict)
+
+
+class Trainer:
+    """Runs phases in ``run_dir`` with per-epoch snapshots and CSV logs."""
+
+    def __init__(self, run_dir: str | Path, config: dict[str, Any], seed: int,
+                 progress: bool = True):
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.progress = progress
+        self.generator = torch.Generator().manual_seed(seed)
+        self._check_config(config)
+
+    def _check_config(self, config: dict[str, Any]) -> None:
+        path = self.run_dir / "config.json"
+        text = json.dumps(config, indent=2, sort_keys=True, default=str)
+        if path.exists() and path.read_text() != text + "\n":
+            raise ConfigMismatch(
+                f"{self.run_dir} holds a fit made with another configuration ({path}). "
+                "Use another output directory, or delete it to start over."
+            )
+        path.write_text(text + "\n")
+
+    def run(self, phase: Phase) -> list[dict[str, float]]:
+        """Train ``phase`` to its last epoch (resuming if a snapshot exists)."""
+        snap = self.run_dir / f"{phase.name}.pt"
+        history: list[dict[str, float]] = []
+        best: dict[str, Any] = {}
+        if snap.exists():
+            history, best = self._load(snap, phase)
+        bar = _progress(phase, len(history), self.progress)
+        for epoch in range(len(history), phase.epochs):
+            metrics = {"epoch": epoch, **phase.epoch_fn(epoch)}
+            history.append(metrics)
+            for name, metric in phase.select.items():
+                if name not in best or metrics[metric] < best[name]["value"]:
+                    state = copy.deepcopy(phase.modules[name].state_dict())
+                    best[name] = {"value": metrics[metric], "epoch": epoch, "state": state}
+            self._save(snap, phase, history, best)
+            self._write_csv(phase.name, history)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix({k: f"{v:.4g}" for k, v in metrics.items() if k != "epoch"})
+        if bar is not None:
+            bar.close()
+        for name, b in best.items():  # hand back the selected states
+            phase.modules[name].load_state_dict(b["state"])
+        return history
+
+    def _save(self, snap: Path, phase: Phase, history, best) -> None:
+        state = {
+            "modules": {k: m.state_dict() for k, m in phase.modules.items()},
+            "optimizers": {k: o.state_dict() for k, o in phase.optimizers.items()},
+            "generator": self.generator.get_state(),
+            "history": history,
+            "best": best,
+        }
+        tmp = snap.with_suffix(".pt.tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, snap)  # atomic: a kill mid-write leaves the previous snapshot
+
+    def _load(self, snap: Path, phase: Phase):
+        state = torch.load(snap, weights_only=True)
+        for k, m in phase.modules.items():
+            m.load_state_dict(state["modules"][k])
+        for k, o in phase.optimizers.items():
+            o.load_state_dict(state["optimizers"][k])
+        self.generator.set_state(state["generator"])
+        return state["history"], state["best"]
+
+    def _write_csv(self, name: str, history: list[dict[str, float]]) -> None:
+        keys = list(dict.fromkeys(k for row in history for k in row))
+        with open(self.run_dir / f"{name}.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            w.writerows(history)
+
+
+def _progress(phase: Phase, done: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=phase.epochs, initial=done, desc=phase.name, unit="epoch")
+
+
+def minibatches(n: int, batch_size: int, generator: torch.Generator):
+    """Shuffled index batches covering ``range(n)`` once (the last one may be short)."""
+    perm = torch.randperm(n, generator=generator)
+    return list(perm.split(batch_size))

@@ -1,0 +1,160 @@
+"""The causal upper bound (Algorithm 1): its pieces, exactness against the finite-CMDP
+solver, and resume after a kill."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from potentials import exact
+from potentials.causal import CausalConfig, Prepared, _target, alternatives, fit_causal, fit_value
+from potentials.nets import TanhGaussian
+from potentials.normalisation import OfflineArrays
+from potentials.training import ConfigMismatch, Trainer
+
+SMALL = dict(hidden=16, value_layers=2, model_layers=1, batch_size=64, n_alternatives=5)
+
+
+def _arrays(n=600, d=4, a=2, seed=0) -> OfflineArrays:
+    rng = np.random.default_rng(seed)
+    s = rng.standard_normal((n, d)).astype(np.float32)
+    x = np.tanh(rng.standard_normal((n, a)) + s[:, :a]).astype(np.float32)
+    term = np.zeros(n, bool)
+    term[99::100] = True
+    trunc = np.zeros(n, bool)
+    trunc[49::100] = True
+    return OfflineArrays(
+        s=s, x=x, y=(s[:, 0] + x[:, 0]).astype(np.float32),
+        s_next=(s + 0.1 * rng.standard_normal((n, d))).astype(np.float32),
+        terminated=term, truncated=trunc, episode=np.arange(n) // 50,
+    )
+
+
+def test_alternatives_are_pushed_away_clipped_and_p_is_relative_density():
+    torch.manual_seed(0)
+    cfg = CausalConfig(n_alternatives=25, **{k: v for k, v in SMALL.items() if k != "n_alternatives"})
+    policy = TanhGaussian(4, 3, 16, 1, squash=True)
+    model = TanhGaussian(7, 4, 16, 1, squash=False)
+    s = torch.randn(32, 4)
+    x = torch.rand(32, 3) * 2 - 1
+    gen = torch.Generator().manual_seed(0)
+    p, s_alt = alternatives(policy, model, s, x, cfg, gen)
+    assert p.shape == (32,) and s_alt.shape == (32, 25, 4)
+    assert ((p > 0) & (p < 1)).all()
+    # Reproduce the pushed actions with the same draws and check the gap rule.
+    gen = torch.Generator().manual_seed(0)
+    mu, log_std = policy.dist(s)
+    raw = torch.tanh(mu + log_std.exp() * torch.randn((25, 32, 3), generator=gen))
+    gap = raw - x
+    pushed = torch.where(gap.abs() < 0.1, x + torch.where(gap >= 0, 0.1, -0.1), raw).clamp(-1, 1)
+    dist_ok = ((pushed - x).abs() >= 0.1 - 1e-6) | (pushed.abs() == 1.0)
+    assert dist_ok.all()
+    lp = policy.log_prob_from(mu, log_std, x).clamp(-50, -0.01)
+    lp_alt = policy.log_prob_from(mu, log_std, pushed).clamp(-50, -0.01)
+    expected = lp.exp() / (lp.exp() + lp_alt.mean(0).exp())
+    torch.testing.assert_close(p, expected, rtol=1e-5, atol=1e-6)
+
+
+class _ConstV(torch.nn.Module):
+    """Twin 'networks' with known outputs: the value is the first state coordinate."""
+
+    def forward(self, x):
+        return torch.stack([x[:, 0], x[:, 0] + 1.0])  # min is x[:, 0]
+
+
+def test_target_formula_on_known_numbers():
+    cfg = CausalConfig(gamma=0.5)
+    s_next = torch.tensor([[2.0], [2.0]])
+    s_alt = torch.tensor([[[1.0], [4.0]], [[1.0], [0.5]]])  # best alternative 4, then 1
+    p = torch.tensor([0.25, 0.5])
+    y = torch.tensor([1.0, 1.0])
+    done = torch.tensor([0.0, 1.0])
+    got = _target(_ConstV(), p, s_alt, s_next, y, done, b=3.0, vmin=-100, vmax=100, cfg=cfg)
+    # row 0: 0.25*(1 + 0.5*2) + 0.75*(3 + 0.5*max(4, 2)) = 0.5 + 3.75 = 4.25
+    # row 1 (terminal): 0.5*1 + 0.5*3 = 2.0 (V_not never below V(s'): irrelevant here)
+    torch.testing.assert_close(got, torch.tensor([4.25, 2.0]))
+    clipped = _target(_ConstV(), p, s_alt, s_next, y, done, b=3.0, vmin=-1, vmax=3, cfg=cfg)
+    assert clipped.max() <= 3.0
+
+
+def test_phase2_lands_on_the_exact_behaviour_form_bound(tmp_path):
+    """With exact propensities and every state as an alternative, phase 2 is the sample
+    version of the exact solver's behaviour-form backup and must converge to it."""
+    torch.set_num_threads(2)
+    gamma = 0.9
+    cmdp = exact.FiniteCMDP.random(n_states=5, n_actions=3, n_confounders=3, seed=0)
+    d = exact.sample_transitions(cmdp, 20000, seed=0)
+    model = exact.estimate_model(d["s"], d["x"], d["y"], d["s_next"], cmdp.n_states,
+                                 cmdp.n_actions)
+    v_exact = exact.behaviour_bound(model, b=1.0, gamma=gamma)
+    eye = torch.eye(cmdp.n_states)
+    n = len(d["s"])
+    t = {"s": eye[d["s"]], "x": torch.zeros(n, 1), "y": torch.tensor(d["y"]).float(),
+         "s_next": eye[d["s_next"]], "terminated": torch.zeros(n, dtype=torch.bool),
+         "truncated": torch.zeros(n, dtype=torch.bool)}
+    prep = Prepared(p=torch.tensor(model.p_x[d["s"], d["x"]]).float(),
+                    s_alt=eye[None].expand(n, -1, -1), s_next=t["s_next"])
+    cfg = CausalConfig(gamma=gamma, value_epochs=40, batch_size=256, value_lr=1e-3, tau=0.05,
+                       target_update_every=1, hidden=64, value_layers=2, weight_decay=0.0)
+    v, _ = fit_value(t, prep, cfg, Trainer(tmp_path, {}, 0, progress=False), b=1.0,
+                     vmin=0.0, vmax=1 / (1 - gamma))
+    with torch.no_grad():
+        v_neural = v(eye).min(0).values.numpy()
+    np.testing.assert_allclose(v_neural, v_exact, atol=0.15)  # scale b/(1-gamma) = 10
+    v_star = exact.true_optimal_value(cmdp, gamma)
+    assert (v_exact >= v_star).all() and (v_neural >= v_star).all()
+
+
+def _kill_at(monkeypatch, epoch_to_fail):
+    """Make Trainer raise KeyboardInterrupt once, when the given epoch is about to run."""
+    real = Trainer.run
+    state = {"armed": True}
+
+    def run(self, phase):
+        fn = phase.epoch_fn
+
+        def wrapped(ep):
+            if state["armed"] and phase.name == "phase2_value" and ep == epoch_to_fail:
+                state["armed"] = False
+                raise KeyboardInterrupt
+            return fn(ep)
+
+        phase.epoch_fn = wrapped
+        return real(self, phase)
+
+    monkeypatch.setattr(Trainer, "run", run)
+
+
+def test_killed_fit_resumes_to_identical_weights(tmp_path, monkeypatch):
+    torch.set_num_threads(1)
+    cfg = CausalConfig(model_epochs=2, value_epochs=4, **SMALL)
+    ref = fit_causal(_arrays(), cfg, tmp_path / "ref", progress=False)
+    _kill_at(monkeypatch, 2)
+    with pytest.raises(KeyboardInterrupt):
+        fit_causal(_arrays(), cfg, tmp_path / "killed", progress=False)
+    assert (tmp_path / "killed" / "phase2_value.pt").exists()
+    resumed = fit_causal(_arrays(), cfg, tmp_path / "killed", progress=False)
+    for k, v in ref.tensors.items():
+        np.testing.assert_array_equal(v, resumed.tensors[k])
+    assert resumed.history["phase2_value"] == ref.history["phase2_value"]
+    rows = (tmp_path / "killed" / "phase2_value.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 4  # header + one row per epoch, no duplicates
+
+
+def test_other_config_in_same_run_dir_is_refused(tmp_path):
+    cfg = CausalConfig(model_epochs=1, value_epochs=1, **SMALL)
+    fit_causal(_arrays(), cfg, tmp_path, progress=False)
+    with pytest.raises(ConfigMismatch, match="another configuration"):
+        fit_causal(_arrays(), CausalConfig(model_epochs=1, value_epochs=2, **SMALL), tmp_path,
+                   progress=False)
+
+
+def test_fresh_and_precomputed_alternatives_both_train(tmp_path):
+    cfg = dict(model_epochs=1, value_epochs=2, **SMALL)
+    a = fit_causal(_arrays(), CausalConfig(**cfg), tmp_path / "a", progress=False)
+    b = fit_causal(_arrays(), CausalConfig(fresh_alternatives=True, **cfg), tmp_path / "b",
+                   progress=False)
+    for out in (a, b):
+        assert np.isfinite(out.history["phase2_value"][-1]["value_loss"])
+        assert out.network["reduce"] == "min" and len(out.network["clip"]) == 2
