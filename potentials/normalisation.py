@@ -15,7 +15,7 @@ __all__ = ["Normaliser", "RewardScale", "OfflineArrays", "normalise", "scale_act
 
 @dataclass(frozen=True)
 class Normaliser:
-    """``(x - mean) / std`` with the data's statistics (std floored, so constant dims stay finite)."""
+    """``(x - mean) / std`` with the data's statistics (std floored: constant dims stay finite)."""
 
     mean: np.ndarray
     std: np.ndarray

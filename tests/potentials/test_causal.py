@@ -33,7 +33,7 @@ def _arrays(n=600, d=4, a=2, seed=0) -> OfflineArrays:
 
 def test_alternatives_are_pushed_away_clipped_and_p_is_relative_density():
     torch.manual_seed(0)
-    cfg = CausalConfig(n_alternatives=25, **{k: v for k, v in SMALL.items() if k != "n_alternatives"})
+    cfg = CausalConfig(**{**SMALL, "n_alternatives": 25})
     policy = TanhGaussian(4, 3, 16, 1, squash=True)
     model = TanhGaussian(7, 4, 16, 1, squash=False)
     s = torch.randn(32, 4)
