@@ -78,7 +78,8 @@ class CausalConfig:
     fresh_alternatives: bool = False
     """redraw the alternatives every step (slow reference) instead of once"""
     bf16_targets: bool = False
-    """evaluate the target networks in bfloat16 autocast (CPU AMX); see docs/performance.md"""
+    """evaluate the target networks' matmuls in bfloat16 (fast on CPUs with AMX); accuracy
+    and speed in docs/performance.md"""
     seed: int = 0
     """seed of every random draw"""
 
@@ -147,7 +148,7 @@ def alternatives(policy, model, s, x, cfg: CausalConfig, gen: torch.Generator):
     lo, hi = cfg.log_density_min, cfg.log_density_max
     lp_taken = policy.log_prob_from(mu, log_std, x).clamp(lo, hi)
     k = cfg.n_alternatives
-    eps = torch.randn((k, *mu.shape), generator=gen)
+    eps = torch.randn((k, *mu.shape), generator=gen, device=gen.device).to(mu.device)
     x_alt = torch.tanh(mu + log_std.exp() * eps)  # (K, B, a)
     gap = x_alt - x
     # NOTE: the road not taken must differ from the taken action: an alternative
@@ -160,7 +161,8 @@ def alternatives(policy, model, s, x, cfg: CausalConfig, gen: torch.Generator):
     p = torch.sigmoid(lp_taken - lp_alt.mean(0))
     s_rep = s.expand(k, *s.shape)
     d_mu, d_log_std = model.dist(torch.cat([s_rep, x_alt], -1))
-    s_alt = s_rep + d_mu + d_log_std.exp() * torch.randn(d_mu.shape, generator=gen)
+    noise = torch.randn(d_mu.shape, generator=gen, device=gen.device).to(d_mu.device)
+    s_alt = s_rep + d_mu + d_log_std.exp() * noise
     return p, s_alt.transpose(0, 1)  # (B,), (B, K, d)
 
 
@@ -186,9 +188,8 @@ def prepare_targets(policy, model, t, cfg: CausalConfig, chunk: int = 8192) -> P
 def _target(target_v, prep_p, s_alt, s_next, y, done, b, vmin, vmax, cfg: CausalConfig):
     bsz, k, d = s_alt.shape
     rows = torch.cat([s_next, s_alt.reshape(bsz * k, d)])
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16_targets):
-        v = target_v(rows)
-    v = v.float().min(0).values.clamp(vmin, vmax)  # twin min
+    v = target_v(rows, dtype=torch.bfloat16) if cfg.bf16_targets else target_v(rows)
+    v = v.min(0).values.clamp(vmin, vmax)  # twin min
     v_next, v_alt = v[:bsz], v[bsz:].reshape(bsz, k)
     v_not = torch.maximum(v_alt.max(1).values, v_next)
     cont = cfg.gamma * (1.0 - done)

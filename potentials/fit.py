@@ -66,7 +66,7 @@ def _add_config_flags(p: argparse.ArgumentParser, cls: type) -> None:
     for f in dataclasses.fields(cls):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
-        help_ = f"{docs.get(f.name, '')} (default: {default})"
+        help_ = docs.get(f.name, "")
         if isinstance(default, bool):
             g.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_)
         else:

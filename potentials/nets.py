@@ -69,14 +69,25 @@ class HeadsMLP(nn.Module):
             self.biases.append(nn.Parameter(bias))
         self.heads = heads
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, dtype: torch.dtype | None = None) -> torch.Tensor:
+        """``(B, D) -> (K, B)``; ``dtype=torch.bfloat16`` runs the matmuls in bf16.
+
+        Why a dtype argument rather than ``torch.autocast``: autocast re-dispatches
+        every op and, with the broadcast input, missed the AMX bf16 kernels here
+        (no speed-up); casting the weights (~100k numbers) per call costs little.
+        Only for no-grad evaluation (the causal targets).
+        """
         h = x.unsqueeze(0).expand(self.heads, *x.shape)
+        if dtype is not None:
+            h = h.to(dtype).contiguous()
         n = len(self.weights)
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if dtype is not None:
+                w, b = w.to(dtype), b.to(dtype)
             h = torch.baddbmm(b, h, w)
             if i < n - 1:
                 h = torch.relu(h)
-        return h.squeeze(-1)
+        return h.squeeze(-1).float() if dtype is not None else h.squeeze(-1)
 
     def export(self, names: list[str]) -> dict[str, np.ndarray]:
         out = {}
@@ -124,7 +135,9 @@ class TanhGaussian(nn.Module):
         """Reparametrised sample(s) and their log densities; ``n`` adds a leading axis."""
         mu, log_std = self.dist(c)
         shape = (n, *mu.shape) if n else mu.shape
-        eps = torch.randn(shape, generator=generator, device=mu.device, dtype=mu.dtype)
+        # Draw on the generator's device (the trainer's generator is on the CPU), then move.
+        dev = generator.device if generator is not None else mu.device
+        eps = torch.randn(shape, generator=generator, device=dev, dtype=mu.dtype).to(mu.device)
         u = mu + log_std.exp() * eps
         x = torch.tanh(u) if self.squash else u
         return x, self.log_prob_from(mu, log_std, x)

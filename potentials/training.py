@@ -159,5 +159,5 @@ def _progress(phase: Phase, done: int, enabled: bool):
 
 def minibatches(n: int, batch_size: int, generator: torch.Generator):
     """Shuffled index batches covering ``range(n)`` once (the last one may be short)."""
-    perm = torch.randperm(n, generator=generator)
+    perm = torch.randperm(n, generator=generator, device=generator.device)
     return list(perm.split(batch_size))

@@ -59,7 +59,7 @@ def test_alternatives_are_pushed_away_clipped_and_p_is_relative_density():
 class _ConstV(torch.nn.Module):
     """Twin 'networks' with known outputs: the value is the first state coordinate."""
 
-    def forward(self, x):
+    def forward(self, x, dtype=None):
         return torch.stack([x[:, 0], x[:, 0] + 1.0])  # min is x[:, 0]
 
 

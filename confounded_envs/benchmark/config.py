@@ -1,0 +1,151 @@
+"""Configs of the benchmark protocol: the SAC hyperparameters and one run's settings.
+
+Both are dataclasses; a run saves its :class:`RunConfig` as ``config.json`` in
+its run directory, and a rerun compares against it before resuming (see
+:func:`RunConfig.identity`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from confounded_envs.registry import METHODS as SHAPING_METHODS
+
+__all__ = [
+    "BASELINE",
+    "DEVIATIONS",
+    "METHODS",
+    "SHAPING_METHODS",
+    "SACConfig",
+    "RunConfig",
+    "parse_list",
+    "parse_seeds",
+]
+
+BASELINE = "none"
+# The rows of the paper's tables: unshaped SAC on the masked env ("none"), the three
+# shaped variants, SAC on the unmasked base env ("full") and the memory baseline.
+METHODS = (BASELINE, *SHAPING_METHODS, "full", "framestack")
+# Where SB3 SAC differs from the paper's SAC; saved in every config.json.
+DEVIATIONS = {
+    "policy_delay": "paper: actor trained every 2nd step; SB3 SAC: at every gradient step",
+    "learning_rates": "SB3 has one lr; SplitLRSAC gives the critic optimizer its own (q_lr)",
+    "recurrent_sac": "not in SB3; the 'framestack' method stacks the last k observations",
+    "learning_starts_buffer_size": "not in the paper; CleanRL SAC defaults (5000, 1e6)",
+}
+# Training seeds stay below this; evaluation seeds are drawn at or above it.
+MAX_TRAIN_SEED = 1 << 31
+
+
+@dataclass
+class SACConfig:
+    """SB3 SAC settings; the defaults are the paper's "Online Hyper Parameters" table.
+
+    The paper's policy training frequency of 2 (delayed actor updates) has no SB3
+    counterpart: SB3 SAC updates the actor at every gradient step. The paper gives
+    no replay size or warm-up; ``buffer_size`` and ``learning_starts`` are the
+    CleanRL SAC defaults, whose learning rates and update intervals the table matches.
+    """
+
+    policy_lr: float = 3e-4
+    q_lr: float = 1e-3
+    batch_size: int = 512
+    ent_coef: float = 0.2  # fixed alpha, not tuned
+    gamma: float = 0.99
+    tau: float = 0.005
+    train_freq: int = 1
+    gradient_steps: int = 1
+    target_update_interval: int = 1
+    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    buffer_size: int = 1_000_000
+    learning_starts: int = 5_000
+    device: str = "auto"
+
+
+@dataclass
+class RunConfig:
+    """One (env, method, seed) job of the protocol.
+
+    Attributes:
+        env_id: the confounded env ID (for ``method="full"`` its unmasked base task is trained).
+        method: one of :data:`METHODS`.
+        seed: training seed (SB3 seeds torch, numpy and the env with it).
+        total_steps: environment steps to train for.
+        eval_every: evaluate every this many steps (and at ``total_steps``).
+        eval_episodes: deterministic episodes per evaluation.
+        snapshot_every: save model + replay buffer every this many steps (and at the end).
+        frame_stack: observations stacked by the ``framestack`` baseline.
+        beta, gamma_pbrs: PBRS scale (``None``: the paper's value) and discount.
+        max_episode_steps: override the env's episode limit (tests, quick checks).
+        checkpoint_dir, registry: where the shaping potentials are found.
+        out: root of the results tree.
+    """
+
+    env_id: str
+    method: str
+    seed: int
+    total_steps: int = 1_000_000
+    eval_every: int = 5_000
+    eval_episodes: int = 10
+    snapshot_every: int = 50_000
+    frame_stack: int = 4
+    beta: float | None = None
+    gamma_pbrs: float = 1.0
+    max_episode_steps: int | None = None
+    checkpoint_dir: str | None = None
+    registry: str | None = None
+    out: str = "runs/bench"
+    sac: SACConfig = field(default_factory=SACConfig)
+
+    # Fields a rerun may change without invalidating the saved run: a larger budget
+    # continues it, snapshot cadence and paths only say where/how often to save.
+    _MUTABLE = ("total_steps", "snapshot_every", "out", "checkpoint_dir", "registry")
+
+    def __post_init__(self) -> None:
+        if isinstance(self.sac, dict):
+            self.sac = SACConfig(**self.sac)
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}; choose from {list(METHODS)}")
+        if not 0 <= self.seed < MAX_TRAIN_SEED:
+            raise ValueError(f"seed must be in [0, 2**31), got {self.seed}")
+        for name in ("total_steps", "eval_every", "eval_episodes", "snapshot_every"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the saved one."""
+        return {k: v for k, v in self.to_dict().items() if k not in self._MUTABLE}
+
+    def save(self, path: str | Path, extra: dict[str, Any] | None = None) -> None:
+        data = {**self.to_dict(), **(extra or {})}
+        Path(path).write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def parse_list(values: str | list[str] | None) -> list[str]:
+    """``"a,b"`` or ``["a,b", "c"]`` (repeated flags) -> ``["a", "b", "c"]``."""
+    if values is None:
+        return []
+    items = [values] if isinstance(values, str) else values
+    return [v.strip() for item in items for v in item.split(",") if v.strip()]
+
+
+def parse_seeds(value: str | int) -> list[int]:
+    """``5`` -> seeds 0..4; ``"0,3,7"`` -> those seeds."""
+    text = str(value).strip()
+    if "," in text:
+        return [int(s) for s in parse_list(text)]
+    n = int(text)
+    if n <= 0:
+        raise ValueError(f"--seeds must be a positive count or a comma list, got {value!r}")
+    return list(range(n))

@@ -1,0 +1,166 @@
+"""The envs of the protocol: what each method trains on, and what it is evaluated on.
+
+Every method is evaluated on the *unshaped* reward: the eval env of a shaped
+method is the same confounded ID with ``shaping=None``. ``full`` trains and
+evaluates on the unmasked base task; ``framestack`` on the masked env with the
+last ``k`` observations stacked and flattened (a memory baseline standing in
+for the paper's Recurrent SAC, which SB3 does not have).
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.wrappers import FlattenObservation, FrameStackObservation
+
+import confounded_envs  # noqa: F401  (registers the confounded IDs, also in worker processes)
+from confounded_envs.benchmark.config import METHODS, SHAPING_METHODS, RunConfig
+from confounded_envs.registry import find_checkpoint, package_registry
+from confounded_envs.wrappers import PotentialShapedReward
+
+__all__ = [
+    "Float32Observation",
+    "base_id_of",
+    "env_key",
+    "make_env",
+    "make_train_env",
+    "make_eval_env",
+    "shaping_info",
+]
+
+_CONFOUNDED = re.compile(r"^Confounded(?P<base>.+)-mask[0-9_]+$")
+
+
+def base_id_of(env_id: str) -> str:
+    """``"ConfoundedHopper-v5-mask2"`` -> ``"Hopper-v5"``; other IDs are returned as they are."""
+    if env_id in gym.registry:
+        base = gym.spec(env_id).kwargs.get("base_id")
+        if base:
+            return base
+    m = _CONFOUNDED.match(env_id)
+    return m.group("base") if m else env_id
+
+
+def env_key(env_id: str, method: str) -> str:
+    """The results-tree folder of (env, method): ``full`` runs live under the base task,
+    so one full-state run serves every mask of that task."""
+    return base_id_of(env_id) if method == "full" else env_id
+
+
+class Float32Observation(gym.ObservationWrapper):
+    """Cast observations to float32.
+
+    Why: SB3's replay buffer stores observations in the space's dtype (float64 for
+    MuJoCo), and its networks compute in float32 anyway; float32 halves the buffer's
+    memory and every snapshot's size. Shaping happens inside, on the original values.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        space = env.observation_space
+        self.observation_space = gym.spaces.Box(
+            space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32
+        )
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return np.asarray(observation, dtype=np.float32)
+
+
+def _make_base(base_id: str, **kwargs: Any) -> gym.Env:
+    task = package_registry().task(base_id)
+    if task is not None and task.requires:
+        gym.register_envs(importlib.import_module(task.requires))
+    return gym.make(base_id, **kwargs)
+
+
+def make_env(
+    env_id: str,
+    method: str = "none",
+    *,
+    shaped: bool = True,
+    frame_stack: int = 4,
+    max_episode_steps: int | None = None,
+    beta: float | None = None,
+    gamma_pbrs: float = 1.0,
+    checkpoint_dir: str | None = None,
+    registry: str | None = None,
+) -> gym.Env:
+    """The env ``method`` sees on ``env_id``; ``shaped=False`` drops the PBRS term."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {list(METHODS)}")
+    kwargs: dict[str, Any] = {}
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = max_episode_steps
+    if method == "full":
+        return Float32Observation(_make_base(base_id_of(env_id), **kwargs))
+    if shaped and method in SHAPING_METHODS:
+        kwargs.update(
+            shaping=method,
+            beta=beta,
+            gamma_pbrs=gamma_pbrs,
+            checkpoint_dir=checkpoint_dir,
+            registry=registry,
+        )
+    env = gym.make(env_id, **kwargs)
+    if method == "framestack":
+        env = FlattenObservation(FrameStackObservation(env, stack_size=frame_stack))
+    return Float32Observation(env)
+
+
+def make_train_env(cfg: RunConfig) -> gym.Env:
+    """The training env of a run (shaped for the PBRS methods)."""
+    return make_env(
+        cfg.env_id,
+        cfg.method,
+        shaped=True,
+        frame_stack=cfg.frame_stack,
+        max_episode_steps=cfg.max_episode_steps,
+        beta=cfg.beta,
+        gamma_pbrs=cfg.gamma_pbrs,
+        checkpoint_dir=cfg.checkpoint_dir,
+        registry=cfg.registry,
+    )
+
+
+def make_eval_env(
+    env_id: str,
+    method: str = "none",
+    *,
+    frame_stack: int = 4,
+    max_episode_steps: int | None = None,
+) -> gym.Env:
+    """The protocol's evaluation env: never shaped, same observations as training.
+
+    For your own algorithm on a confounded ID, ``make_eval_env(env_id)`` is all you
+    need; ``method="full"`` gives the unmasked base task and ``"framestack"`` the
+    stacked observations of that baseline.
+    """
+    return make_env(
+        env_id, method, shaped=False, frame_stack=frame_stack, max_episode_steps=max_episode_steps
+    )
+
+
+def _find_shaper(env: gym.Env) -> PotentialShapedReward | None:
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, PotentialShapedReward):
+            return env
+        env = env.env
+    return None
+
+
+def shaping_info(env: gym.Env, cfg: RunConfig) -> dict[str, Any]:
+    """What was actually applied (resolved beta, potential file and hash), for config.json."""
+    shaper = _find_shaper(env)
+    if shaper is None:
+        return {"shaped": False}
+    info: dict[str, Any] = {"shaped": True, "beta": shaper.beta, "gamma_pbrs": shaper.gamma}
+    entry = find_checkpoint(cfg.env_id, cfg.method, cfg.registry, cfg.checkpoint_dir)
+    if entry is not None:
+        from confounded_envs.checkpoints import sha256_file
+
+        info.update(potential_path=str(entry.path), potential_sha256=sha256_file(entry.path))
+    return info

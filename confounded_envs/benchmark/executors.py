@@ -1,0 +1,149 @@
+"""Where jobs run: in this process, in local worker processes, or as Ray tasks on a cluster.
+
+All executors call :func:`~confounded_envs.benchmark.runner.run_job` and so
+write the same results tree; a failing job is reported as ``status="failed"``
+without stopping the others. With Ray, ``--out`` must be a path every node can
+write (a shared filesystem), and the package must be installed on every node.
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+
+from confounded_envs.benchmark.config import RunConfig
+from confounded_envs.benchmark.envs import env_key
+from confounded_envs.benchmark.runner import JobResult, run_job
+
+__all__ = ["EXECUTORS", "run_jobs", "LocalExecutor", "RayExecutor"]
+
+EXECUTORS = ("local", "ray")
+RAY_MISSING = (
+    "the ray executor needs Ray: pip install 'confounded-envs[ray]' (or pip install 'ray[default]')"
+)
+
+
+def _failed(cfg: RunConfig, error: BaseException) -> JobResult:
+    from confounded_envs.benchmark.results import run_dir
+
+    key = env_key(cfg.env_id, cfg.method)
+    text = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    return JobResult(
+        key,
+        cfg.method,
+        cfg.seed,
+        str(run_dir(cfg.out, key, cfg.method, cfg.seed)),
+        "failed",
+        error=text,
+    )
+
+
+def _worker_init() -> None:
+    # One torch thread per job: N parallel jobs on N cores instead of N jobs fighting
+    # over N * cores threads.
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _run_safely(cfg: RunConfig, progress: str) -> JobResult:
+    try:
+        return run_job(cfg, progress=progress)
+    except Exception as e:  # report, keep the other jobs going
+        return _failed(cfg, e)
+
+
+def _run_in_worker(cfg: RunConfig) -> JobResult:
+    _worker_init()
+    return _run_safely(cfg, "log")
+
+
+class LocalExecutor:
+    """Jobs in ``workers`` processes (spawned: MuJoCo and torch do not like being forked).
+
+    ``workers=1`` runs the jobs one after another in this process, with a step bar.
+    """
+
+    def __init__(self, workers: int = 1):
+        self.workers = max(1, int(workers))
+
+    def map(self, configs: Sequence[RunConfig]) -> Iterator[JobResult]:
+        if self.workers == 1:
+            for cfg in configs:
+                yield _run_safely(cfg, "bar")
+            return
+        with ProcessPoolExecutor(self.workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_run_in_worker, cfg): cfg for cfg in configs}
+            for fut in as_completed(futures):
+                try:
+                    yield fut.result()
+                except Exception as e:  # the worker process itself died
+                    yield _failed(futures[fut], e)
+
+
+class RayExecutor:
+    """Each job as a Ray task (1 CPU) on the cluster at ``address``.
+
+    Args:
+        address: ``"auto"`` (the running cluster, as ``ray start`` left it), a
+            ``"ray://host:port"`` address, or ``"local"`` for a fresh local instance.
+            Ignored when Ray is already initialised in this process.
+        workers: CPUs of the local instance when ``address="local"``.
+    """
+
+    def __init__(self, address: str = "auto", workers: int | None = None):
+        try:
+            import ray
+        except ImportError as e:
+            raise ImportError(RAY_MISSING) from e
+        self.ray = ray
+        if not ray.is_initialized():
+            if address == "local":
+                ray.init(num_cpus=workers)
+            else:
+                ray.init(address=address)
+        self._task = ray.remote(num_cpus=1)(_run_in_worker)
+
+    def map(self, configs: Sequence[RunConfig]) -> Iterator[JobResult]:
+        pending = {self._task.remote(cfg): cfg for cfg in configs}
+        while pending:
+            ready, _ = self.ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                cfg = pending.pop(ref)
+                try:
+                    yield self.ray.get(ref)
+                except Exception as e:  # the task's worker died
+                    yield _failed(cfg, e)
+
+
+def run_jobs(
+    configs: Sequence[RunConfig],
+    executor: str = "local",
+    workers: int = 1,
+    ray_address: str = "auto",
+    progress: bool = True,
+) -> list[JobResult]:
+    """Run every job on the chosen executor; returns their results in completion order."""
+    if executor == "local":
+        runner = LocalExecutor(workers)
+    elif executor == "ray":
+        runner = RayExecutor(ray_address, workers)
+    else:
+        raise ValueError(f"unknown executor {executor!r}; choose from {list(EXECUTORS)}")
+    results = []
+    bar = None
+    if progress and len(configs) > 1:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(configs), desc="jobs", unit="job", file=sys.stderr)
+    for res in runner.map(configs):
+        results.append(res)
+        if bar is not None:
+            bar.set_postfix_str(f"{res.env}/{res.method}/seed{res.seed}: {res.status}")
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return results

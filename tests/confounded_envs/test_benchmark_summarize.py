@@ -1,0 +1,168 @@
+"""``summarize`` against hand-made eval.csv files whose statistics are known by hand."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from confounded_envs.benchmark import ResultWriter
+from confounded_envs.benchmark.cli import main
+from confounded_envs.benchmark.summarize import (
+    SummaryOptions,
+    load_evals,
+    load_ref_scores,
+    ref_scores_from_minari,
+    seed_stats,
+    summarize,
+)
+
+HOP, WALK = "ConfoundedHopper-v5-mask2", "ConfoundedWalker2d-v5-mask8"
+FAST = SummaryOptions(reps=300)
+
+
+def _write(root, env, method, seed, returns, every=100):
+    w = ResultWriter(root, env, method, seed)
+    for i, r in enumerate(returns, start=1):
+        w.write_eval(i * every, [r, r])
+
+
+@pytest.fixture
+def tree(tmp_path):
+    """Constant runs: every seed's best = final = its constant.
+
+    Hopper: baseline 100 on all 4 seeds, causal 100, 200, 300, 400 -> normalised 1, 2, 3, 4.
+    Walker: baseline 10, causal 5 -> normalised 0.5 on all 4 seeds.
+    Full state (under the base task Hopper-v5): 500.
+    """
+    for seed in range(4):
+        _write(tmp_path, HOP, "none", seed, [100.0] * 3)
+        _write(tmp_path, HOP, "causal", seed, [100.0 * (seed + 1)] * 3)
+        _write(tmp_path, WALK, "none", seed, [10.0] * 3)
+        _write(tmp_path, WALK, "causal", seed, [5.0] * 3)
+        _write(tmp_path, "Hopper-v5", "full", seed, [500.0] * 3)
+    return tmp_path
+
+
+def _agg(summary, kind, method):
+    a = summary.aggregates
+    return a[(a["score"] == kind) & (a["method"] == method)].iloc[0]
+
+
+def test_means_and_normalised_aggregates(tree):
+    s = summarize(tree, opts=FAST, plots=False)
+    env = s.per_env.set_index(["env", "method"])
+    assert env.at[(HOP, "causal"), "best_mean"] == pytest.approx(250.0)
+    assert env.at[(HOP, "causal"), "best_std"] == pytest.approx(np.std([100, 200, 300, 400]))
+    assert env.at[(HOP, "causal"), "final_mean"] == pytest.approx(250.0)
+    assert env.at[(WALK, "none"), "best_mean"] == pytest.approx(10.0)
+    # The full-state runs of Hopper-v5 appear in the row of its confounded env only.
+    assert env.at[(HOP, "full"), "best_mean"] == 500.0 and (WALK, "full") not in env.index
+
+    causal = _agg(s, "norm_best", "causal")
+    # Per-env means 2.5 and 0.5; IQM of (0.5 x4, 1, 2, 3, 4) keeps 0.5, 0.5, 1, 2.
+    assert causal["mean"] == pytest.approx(1.5)
+    assert causal["median"] == pytest.approx(1.5)
+    assert causal["iqm"] == pytest.approx(1.0)
+    assert causal["mean_lo"] <= causal["mean"] <= causal["mean_hi"]
+    base = _agg(s, "norm_best", "none")
+    assert (base["iqm"], base["iqm_lo"], base["iqm_hi"]) == pytest.approx((1.0, 1.0, 1.0))
+    assert _agg(s, "norm_best", "full")["mean"] == pytest.approx(5.0)
+
+
+def test_iqm_of_four_seeds_is_the_mean_of_the_middle_two(tmp_path):
+    for seed, score in enumerate([1.0, 2.0, 3.0, 4.0]):
+        _write(tmp_path, HOP, "none", seed, [2.5])  # baseline mean 2.5 ...
+        _write(tmp_path, HOP, "causal", seed, [2.5 * score])  # ... so causal scores 1, 2, 3, 4
+    s = summarize(tmp_path, opts=SummaryOptions(ci=False), plots=False)
+    row = _agg(s, "norm_best", "causal")
+    assert (row["mean"], row["median"], row["iqm"]) == pytest.approx((2.5, 2.5, 2.5))
+    assert np.isnan(row["iqm_lo"])
+
+
+def test_best_is_the_max_of_the_rolling_mean_and_final_the_last_eval(tmp_path):
+    _write(tmp_path, HOP, "none", 0, [0.0, 10.0, 0.0, 10.0, 30.0, 0.0])
+    st = seed_stats(load_evals(tmp_path), window=2).iloc[0]
+    # Rolling means of 2: 5, 5, 5, 20, 15 -> best 20, at the window ending at step 500.
+    assert (st["best"], st["final"], st["steps_to_best"]) == (20.0, 0.0, 500)
+    # Fewer evaluations than the window: the mean of the whole run.
+    assert seed_stats(load_evals(tmp_path), window=10).iloc[0]["best"] == pytest.approx(50 / 6)
+
+
+def test_d4rl_scores_and_reference_files(tree, tmp_path_factory):
+    ref = tmp_path_factory.mktemp("ref") / "ref.json"
+    ref.write_text(
+        json.dumps(
+            {
+                "Hopper-v5": {"min": 0, "max": 1000},
+                WALK: {"ref_min_score": 0.0, "ref_max_score": 20.0},
+            }
+        )
+    )
+    refs = load_ref_scores(ref)
+    assert refs == {"Hopper-v5": (0.0, 1000.0), WALK: (0.0, 20.0)}
+    s = summarize(tree, opts=SummaryOptions(ci=False, ref_scores=refs), plots=False)
+    env = s.per_env.set_index(["env", "method"])
+    assert env.at[(HOP, "causal"), "d4rl_best_mean"] == pytest.approx(25.0)  # by base task
+    assert env.at[(WALK, "causal"), "d4rl_best_mean"] == pytest.approx(25.0)  # by env ID
+    assert _agg(s, "d4rl_best", "causal")["mean"] == pytest.approx(25.0)
+    assert "D4RL" in s.markdown
+
+
+def test_reference_scores_from_a_minari_dataset(monkeypatch):
+    ds = types.SimpleNamespace(
+        storage=types.SimpleNamespace(metadata={"ref_min_score": -5.0, "ref_max_score": 95.0}),
+        env_spec=types.SimpleNamespace(id="Hopper-v5"),
+    )
+    fake = types.SimpleNamespace(load_dataset=lambda dataset_id: ds)
+    monkeypatch.setitem(sys.modules, "minari", fake)
+    assert ref_scores_from_minari("confounded/hopper/expert-v0") == {"Hopper-v5": (-5.0, 95.0)}
+    assert ref_scores_from_minari(f"{HOP}=confounded/hopper/expert-v0") == {HOP: (-5.0, 95.0)}
+    monkeypatch.setitem(sys.modules, "minari", None)
+    with pytest.raises(ImportError, match="--ref-scores"):
+        ref_scores_from_minari("x")
+
+
+def test_reference_scores_from_a_real_local_minari_dataset(request):
+    """The datasets of ``potentials.collect`` record ref scores and the base task's env spec."""
+    pytest.importorskip("minari")
+    pytest.importorskip("potentials.collect")
+    try:
+        dataset_id = request.getfixturevalue("tiny_dataset")
+    except pytest.FixtureLookupError:
+        pytest.skip("no tiny_dataset fixture in this checkout")
+    import minari
+
+    meta = minari.load_dataset(dataset_id).storage.metadata
+    expected = (meta["ref_min_score"], meta["ref_max_score"])
+    assert ref_scores_from_minari(dataset_id) == {"Hopper-v5": pytest.approx(expected)}
+
+
+def test_confidence_intervals_need_rliable(tree, monkeypatch):
+    monkeypatch.setitem(sys.modules, "rliable", None)
+    with pytest.raises(ImportError, match=r"confounded-envs\[benchmark\].*--no-ci"):
+        summarize(tree, opts=FAST, plots=False)
+    assert not summarize(tree, opts=SummaryOptions(ci=False), plots=False).aggregates.empty
+
+
+def test_cli_writes_tables_and_plots_and_includes_other_algorithms(tree, capsys):
+    _write(tree, HOP, "my_algo", 0, [50.0, 150.0])  # brought by a user via ResultWriter
+    assert main(["summarize", str(tree), "--reps", "200"]) == 0
+    out = capsys.readouterr().out
+    assert "250 ± 112" in out and "my_algo" in out and "Causal PBRS" in out
+    for name in (
+        "summary.md",
+        "per_seed.csv",
+        "per_env.csv",
+        "aggregates.csv",
+        "aggregates.png",
+        f"curves_{HOP}.png",
+        f"curves_{WALK}.png",
+    ):
+        assert (tree / name).is_file(), name
+    per_seed = pd.read_csv(tree / "per_seed.csv")
+    assert {"best", "final", "steps_to_best", "norm_best", "norm_final"} <= set(per_seed)
