@@ -138,8 +138,13 @@ def evaluate_checkpoint(weights: Path, tr, scale, gamma: float) -> dict[str, Any
 
 
 def fit(env_id: str, method_name: str, dataset_ids: Sequence[str], cfg: Any, out: Path,
-        progress: bool = True, download: bool = False) -> tuple[Path, dict[str, Any]]:
-    """Load, normalise, fit, write the checkpoint and evaluate it; returns (weights, metrics)."""
+        progress: bool = True, download: bool = False,
+        command: str | None = None) -> tuple[Path, dict[str, Any]]:
+    """Load, normalise, fit, write the checkpoint and evaluate it; returns (weights, metrics).
+
+    The evaluation on the data (and the command, when given) is stored in the
+    checkpoint's metadata ``metrics``, so ``docs/checkpoints.md`` is made from the files.
+    """
     from potentials.data import load_transitions
     from potentials.export import checkpoint_stem, write_checkpoint
     from potentials.normalisation import normalise
@@ -150,10 +155,13 @@ def fit(env_id: str, method_name: str, dataset_ids: Sequence[str], cfg: Any, out
     run_dir = checkpoint_stem(out, env_id, method_name).with_suffix(".run")
     result = fit_fn(arrays, cfg, run_dir, progress=progress)
     gamma = getattr(cfg, "gamma", 0.99)
-    weights = write_checkpoint(out, method=method_name, tr=tr, fit=result, norm=norm,
-                               scale=scale, config=cfg, gamma=gamma)
+    kw = dict(method=method_name, tr=tr, fit=result, norm=norm, scale=scale, config=cfg,
+              gamma=gamma)
+    weights = write_checkpoint(out, **kw)
     metrics = evaluate_checkpoint(weights, tr, scale, gamma)
     (run_dir / "evaluation.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    # Second write: the same weights with the evaluation in the metadata.
+    write_checkpoint(out, **kw, metrics={"evaluation": metrics, "command": command})
     return weights, metrics
 
 
@@ -167,8 +175,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     if resolve_device(args.device).type != "cpu":
         torch.set_default_device(resolve_device(args.device))
+    command = "python -m potentials.fit " + " ".join(
+        sys.argv[1:] if argv is None else list(argv))
     weights, metrics = fit(args.env, args.method, args.dataset, cfg, args.out,
-                           progress=not args.no_progress, download=args.download)
+                           progress=not args.no_progress, download=args.download,
+                           command=command)
     print(f"wrote {weights} and {weights.with_suffix('.json')}")
     print(json.dumps(metrics, indent=2))
     if args.register:

@@ -1,0 +1,86 @@
+"""``python -m potentials.checkpoint_report``: the table of registered checkpoints.
+
+    python -m potentials.checkpoint_report [--registry FILE] [--out docs/checkpoints.md]
+
+Everything comes from each checkpoint's JSON metadata (written by
+``potentials.fit``): datasets, epochs, final losses, the mean potential and the
+mean normalised discounted return-to-go per dataset, the share of states whose
+potential is at least the return-to-go, and the command that made it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from confounded_envs.checkpoints import checkpoint_paths
+from confounded_envs.registry import load_registry, package_registry
+
+EPOCH_KEYS = ("model_epochs", "value_epochs", "epochs")
+
+
+def _fmt_losses(final: dict) -> str:
+    parts = []
+    for phase, row in final.items():
+        vals = ", ".join(f"{k} {v:.3g}" for k, v in row.items() if k != "epoch")
+        parts.append(f"{phase}: {vals}")
+    return "; ".join(parts)
+
+
+def rows(registry) -> list[str]:
+    out = []
+    for (env_id, method), entry in sorted(registry.checkpoints.items()):
+        _, meta_path = checkpoint_paths(entry.path)
+        meta = json.loads(meta_path.read_text())
+        hp, metrics = meta["hyperparameters"], meta.get("metrics", {})
+        ev = metrics.get("evaluation", {})
+        epochs = " + ".join(str(hp[k]) for k in EPOCH_KEYS if k in hp)
+        levels = "<br>".join(
+            f"{ds.split('/')[-1]}: {m['mean_potential']:.2f} vs {m['mean_rtg']:.2f} "
+            f"({100 * m['share_potential_ge_rtg']:.0f}%)"
+            for ds, m in ev.get("per_dataset", {}).items()
+        )
+        size = entry.path.stat().st_size // 1024
+        out.append(
+            f"| `{env_id}` | {method} | {metrics.get('n_transitions', '?'):,} | {epochs} | "
+            f"{_fmt_losses(metrics.get('final', {}))} | {levels} | "
+            f"{100 * ev.get('share_potential_ge_rtg', float('nan')):.0f}% | {size} KiB | "
+            f"`{entry.sha256[:12]}` |"
+        )
+    return out
+
+
+def commands(registry) -> list[str]:
+    out = []
+    for (env_id, method), entry in sorted(registry.checkpoints.items()):
+        meta = json.loads(checkpoint_paths(entry.path)[1].read_text())
+        out.append(f"- `{env_id}` {method}: `{meta.get('metrics', {}).get('command')}`")
+    return out
+
+
+def report(registry) -> str:
+    head = [
+        "| env | method | transitions | epochs | final losses | per dataset: mean potential "
+        "vs mean return-to-go (share of states with potential >= return-to-go) | "
+        "share overall | size | sha256 |",
+        "|---|---|---:|---|---|---|---:|---:|---|",
+    ]
+    return "\n".join(head + rows(registry) + ["", "Commands:", ""] + commands(registry)) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--registry", type=Path, default=None, help="default: the package's")
+    p.add_argument("--out", type=Path, default=None, help="write the markdown table here")
+    args = p.parse_args(argv)
+    reg = load_registry(args.registry) if args.registry else package_registry()
+    text = report(reg)
+    print(text)
+    if args.out:
+        args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

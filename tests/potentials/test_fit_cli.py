@@ -1,0 +1,91 @@
+"""The whole ``python -m potentials.fit`` CLI on tiny datasets, for each method, then the
+checkpoint through ``gym.make(ID, shaping=...)``."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import confounded_envs  # noqa: F401
+from potentials.fit import main, parse_args
+
+ID = "ConfoundedHopper-v5-mask2"
+TINY = {
+    "causal": ["--model-epochs", "1", "--value-epochs", "2", "--batch-size", "128",
+               "--hidden", "16", "--n-alternatives", "4"],
+    "cql": ["--epochs", "2", "--batch-size", "128", "--hidden", "16"],
+    "trex": ["--epochs", "2", "--n-pairs", "64", "--hidden", "16", "--snippet-length", "10"],
+}
+
+
+def _cmd(method, datasets, out, *extra):
+    ds = [a for d in datasets for a in ("--dataset", d)]
+    return ["--env", ID, "--method", method, *ds, "--out", str(out), "--no-progress",
+            "--threads", "1", *TINY[method], *extra]
+
+
+@pytest.mark.parametrize("method", ["causal", "cql", "trex"])
+def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
+    out = tmp_path / "ckpt"
+    reg = tmp_path / "reg.yaml"
+    assert main(_cmd(method, tiny_levels, out, "--register", str(reg))) == 0
+    printed = capsys.readouterr().out
+    assert "registry.yaml entry" in printed and ID in printed
+    meta = json.loads((out / ID / f"{method}.json").read_text())
+    assert meta["method"] == method and meta["datasets"] == tiny_levels
+    assert meta["mask"] == [2] and meta["obs_dim"] == 10
+    assert meta["hyperparameters"]["seed"] == 0
+    for env in (gym.make(ID, shaping=method, checkpoint_dir=out),
+                gym.make(ID, shaping=method, registry=reg)):
+        _, info = env.reset(seed=0)
+        assert np.isfinite(info["potential"])
+        _, r, *_, info = env.step(env.action_space.sample())
+        assert np.isfinite(info["shaping_reward"])
+        np.testing.assert_allclose(r, info["original_reward"] + info["shaping_reward"])
+    entry = yaml.safe_load(reg.read_text())["checkpoints"][ID][method]
+    assert len(entry["sha256"]) == 64
+    evaluation = json.loads((out / ID / f"{method}.run" / "evaluation.json").read_text())
+    assert evaluation["finite"] and set(evaluation["per_dataset"]) == set(tiny_levels)
+
+
+def test_register_without_value_feeds_plain_gym_make(tiny_levels, tmp_path):
+    out = tmp_path / "ckpt"
+    with pytest.raises(ValueError, match="python -m potentials.fit"):
+        gym.make(ID, shaping="trex")
+    main(_cmd("trex", tiny_levels, out, "--register"))
+    env = gym.make(ID, shaping="trex")  # found through the user registry, no arguments
+    assert np.isfinite(env.reset(seed=0)[1]["potential"])
+
+
+def test_rerun_resumes_instead_of_retraining(tiny_levels, tmp_path):
+    out = tmp_path / "ckpt"
+    main(_cmd("causal", tiny_levels, out))
+    log = out / ID / "causal.run" / "phase2_value.csv"
+    first = log.read_text()
+    weights = (out / ID / "causal.safetensors").read_bytes()
+    main(_cmd("causal", tiny_levels, out))
+    assert log.read_text() == first
+    assert (out / ID / "causal.safetensors").read_bytes() == weights
+    with pytest.raises(ValueError, match="another configuration"):
+        main(_cmd("causal", tiny_levels, out, "--seed", "1"))
+
+
+def test_flags_carry_the_method_defaults_and_help():
+    _, cfg = parse_args(["--env", ID, "--method", "causal", "--dataset", "x"])
+    assert (cfg.batch_size, cfg.gamma, cfg.n_alternatives, cfg.value_epochs) == (1028, 0.99, 25, 200)
+    assert (cfg.policy_lr, cfg.model_lr, cfg.value_lr, cfg.tau) == (1e-4, 1e-5, 1e-4, 0.005)
+    _, cfg = parse_args(["--env", ID, "--method", "cql", "--dataset", "x", "--cql-alpha", "10"])
+    assert cfg.cql_alpha == 10.0 and cfg.batch_size == 1028
+    with pytest.raises(SystemExit):
+        parse_args(["--env", ID, "--method", "nope", "--dataset", "x"])
+
+
+def test_missing_dataset_is_a_clear_error(minari_tmp, tmp_path):
+    from potentials.datasets import DatasetNotFoundError
+
+    with pytest.raises(DatasetNotFoundError, match="potentials.collect"):
+        main(_cmd("trex", ["confounded/hopper/nothing-v0"], tmp_path))
