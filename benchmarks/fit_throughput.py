@@ -91,6 +91,7 @@ def main() -> None:
     res["phase 2 precomputed, fp32"] = run2("fp32", cfg, prep)
     res["phase 2 precomputed, bf16 targets"] = run2("bf16", replace(cfg, bf16_targets=True), prep)
     err = _bf16_error(cfg, prep, t)
+    err.update(_bf16_fit_agreement(cfg, prep, t, tmp, policy, model))
     print(_report(res, err, args, cfg))
     if args.out:
         args.out.write_text(_report(res, err, args, cfg))
@@ -120,6 +121,21 @@ def _bf16_error(cfg: CausalConfig, prep, t) -> dict[str, float]:
         y16 = _target(v, *args, replace(cfg, bf16_targets=True))
     d = (y16 - y32).abs()
     return {"max_abs": float(d.max()), "mean_abs": float(d.mean()), "target_std": float(y32.std())}
+
+
+def _bf16_fit_agreement(cfg, prep, t, tmp, policy, model, epochs: int = 3) -> dict[str, float]:
+    """Train phase 2 for a few epochs with fp32 and with bf16 targets; compare the values."""
+    out = {}
+    for name, c in (("fp32", cfg), ("bf16", replace(cfg, bf16_targets=True))):
+        c = replace(c, value_epochs=epochs)
+        tr = Trainer(tmp / f"agree_{name}", {}, 0, progress=False)
+        v, _ = fit_value(t, prep, c, tr, 1.0, -100.0, 100.0, (policy, model))
+        with torch.no_grad():
+            out[name] = v(t["s"][:8192]).min(0).values
+    diff = (out["bf16"] - out["fp32"]).abs()
+    corr = torch.corrcoef(torch.stack([out["bf16"], out["fp32"]]))[0, 1]
+    return {"fit_mean_abs_diff": float(diff.mean()), "fit_value_std": float(out["fp32"].std()),
+            "fit_corr": float(corr)}
 
 
 def _report(res: dict[str, float], err: dict[str, float], args, cfg: CausalConfig) -> str:
@@ -159,7 +175,9 @@ def _report(res: dict[str, float], err: dict[str, float], args, cfg: CausalConfi
             f"Phase 2 speed-up of precomputation: {fast / ref:.1f}x (fp32), "
             f"{res['phase 2 precomputed, bf16 targets'] / ref:.1f}x (bf16 targets).",
             f"bf16 target error on one batch: max {err['max_abs']:.3g}, mean {err['mean_abs']:.3g} "
-            f"(target std {err['target_std']:.3g}).",
+            f"(target std {err['target_std']:.3g}). After {3} epochs of phase 2 from the same "
+        f"start, bf16 vs fp32 values: mean |diff| {err['fit_mean_abs_diff']:.3g} "
+        f"(value std {err['fit_value_std']:.3g}), correlation {err['fit_corr']:.4f}.",
             "",
             f"Full fit of 1M transitions ({paper.model_epochs} + {paper.value_epochs} epochs), "
             "hours: "

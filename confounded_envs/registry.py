@@ -129,7 +129,9 @@ def load_registry(path: str | Path) -> Registry:
         raise FileNotFoundError(
             f"registry file {p} does not exist (set by argument or ${REGISTRY_ENV_VAR})."
         )
-    return _parse(yaml.safe_load(p.read_text()) or {}, p.resolve())
+    # absolute(), not resolve(): in a source checkout the package's registry.yaml is a
+    # symlink to the top-level file, and its relative paths are relative to the package.
+    return _parse(yaml.safe_load(p.read_text()) or {}, p.absolute())
 
 
 @functools.cache

@@ -99,6 +99,31 @@ def test_bad_masks_name_the_valid_range(mask, match):
         register_confounded("Hopper-v5", mask=mask)
 
 
+def test_package_registry_paths_are_relative_to_the_package():
+    from confounded_envs.registry import PACKAGE_DIR, package_registry
+
+    reg = package_registry()
+    assert reg.source.parent == PACKAGE_DIR
+    for entry in reg.checkpoints.values():
+        assert entry.path.is_relative_to(PACKAGE_DIR)
+        assert entry.path.is_file(), f"registered checkpoint {entry.path} is missing"
+        assert entry.sha256 and entry.metadata_sha256
+
+
 def test_unknown_env_id_is_gymnasium_error():
     with pytest.raises(gym.error.Error, match="ConfoundedHopper-v5-mask4"):
         gym.make("ConfoundedHopper-v5-mask4")
+
+
+def test_readme_table_lists_every_registered_id_with_its_description():
+    from pathlib import Path
+
+    from confounded_envs.registry import package_registry
+
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    for base, task in package_registry().tasks.items():
+        for mask, description in task.masks.items():
+            env_id = confounded_envs.confounded_id(base, mask)
+            row = next((line for line in readme.splitlines() if f"`{env_id}`" in line), None)
+            assert row is not None, f"{env_id} missing from README's table"
+            assert description in row and f"| {task.obs_dim - len(mask)} |" in row
