@@ -133,6 +133,17 @@ def _masked_env(base_id: str, mask: Iterable[int], base_kwargs: dict[str, Any]) 
     return MaskObservation(creator(**{**kwargs, **base_kwargs}), mask=mask)
 
 
+def _shape(env, wrapper, obs_dim, env_id, base_id, shaping, beta, gamma_pbrs, registry,
+           checkpoint_dir):
+    """Wrap ``env`` in the (single or vector) shaping wrapper, or return it unshaped."""
+    potential, method = resolve_shaping(
+        shaping, env_id, base_id, obs_dim, registry, checkpoint_dir
+    )
+    if potential is None:
+        return env
+    return wrapper(env, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs)
+
+
 def make_confounded(
     base_id: str,
     mask: Iterable[int],
@@ -159,14 +170,9 @@ def make_confounded(
     """
     env = _masked_env(base_id, mask, base_kwargs)
     env_id = env_id or confounded_id(base_id, env.mask.dims)
-    potential, method = resolve_shaping(
-        shaping, env_id, base_id, env.observation_space.shape[0], registry, checkpoint_dir
-    )
-    if potential is None:
-        return env
-    return PotentialShapedReward(
-        env, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs
-    )
+    obs_dim = env.observation_space.shape[0]
+    return _shape(env, PotentialShapedReward, obs_dim, env_id, base_id,
+                  shaping, beta, gamma_pbrs, registry, checkpoint_dir)
 
 
 def make_confounded_vector(
@@ -195,14 +201,9 @@ def make_confounded_vector(
     vec_cls = {"sync": gym.vector.SyncVectorEnv, "async": gym.vector.AsyncVectorEnv}[vectorization]
     envs = vec_cls(fns, autoreset_mode=gym.vector.AutoresetMode(autoreset_mode))
     env_id = env_id or confounded_id(base_id, sorted(mask))
-    potential, method = resolve_shaping(
-        shaping, env_id, base_id, envs.single_observation_space.shape[0], registry, checkpoint_dir
-    )
-    if potential is None:
-        return envs
-    return VectorPotentialShapedReward(
-        envs, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs
-    )
+    obs_dim = envs.single_observation_space.shape[0]
+    return _shape(envs, VectorPotentialShapedReward, obs_dim, env_id, base_id,
+                  shaping, beta, gamma_pbrs, registry, checkpoint_dir)
 
 
 class _SubEnvFactory:
