@@ -1,0 +1,98 @@
+"""Fit the packaged potentials and register them in the package's ``registry.yaml``.
+
+    python benchmarks/pretrain_potentials.py --env ConfoundedHopper-v5-mask2 \\
+        --methods causal,cql,trex [--budget small] [--register]
+
+For each (env, method) this runs ``python -m potentials.fit`` on the pooled
+``simple``, ``medium`` and ``expert`` datasets of the task (made by
+``potentials.collect``, found under ``MINARI_DATASETS_PATH``), writing into
+``confounded_envs/checkpoints/``; ``--register`` then rewrites the
+``checkpoints:`` section of the top-level ``registry.yaml`` with every
+checkpoint found there (path relative to the package, sha256 of both files)
+and ``docs/checkpoints.md``. Budgets smaller than the paper's are recorded in
+each checkpoint's metadata (``hyperparameters``) and in the doc. Resumable:
+rerun the same command after a kill.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import yaml
+
+from confounded_envs.checkpoints import sha256_file
+from confounded_envs.registry import PACKAGE_DIR, package_registry
+from potentials import checkpoint_report, fit
+
+ROOT = PACKAGE_DIR.parent
+OUT = PACKAGE_DIR / "checkpoints"
+
+# Epoch budgets these 2-core machines afford (the paper: causal 50 + 200, CQL ~1M steps).
+BUDGETS = {
+    "small": {
+        "causal": ["--model-epochs", "10", "--value-epochs", "40", "--bf16-targets"],
+        "cql": ["--epochs", "10"],
+        "trex": ["--epochs", "20"],
+    },
+    "paper": {"causal": [], "cql": [], "trex": []},
+}
+
+
+def datasets_for(env_id: str) -> list[str]:
+    import gymnasium as gym
+
+    import confounded_envs  # noqa: F401
+
+    base = gym.spec(env_id).kwargs["base_id"]
+    name = package_registry().tasks[base].name
+    return [f"confounded/{name}/{lv}-v0" for lv in ("simple", "medium", "expert")]
+
+
+def fit_one(env_id: str, method: str, budget: str, threads: int) -> None:
+    ds = [a for d in datasets_for(env_id) for a in ("--dataset", d)]
+    argv = ["--env", env_id, "--method", method, *ds, "--out", str(OUT.relative_to(ROOT)),
+            "--threads", str(threads), *BUDGETS[budget][method]]
+    print("python -m potentials.fit " + " ".join(argv), flush=True)
+    fit.main(argv)
+
+
+def write_registry_section(registry: Path = ROOT / "registry.yaml") -> dict:
+    """Replace the ``checkpoints:`` section (the file's last) with what is in ``OUT``."""
+    entries: dict = {}
+    for weights in sorted(OUT.glob("*/*.safetensors")):
+        env_id, method = weights.parent.name, weights.stem
+        entries.setdefault(env_id, {})[method] = {
+            "path": str(weights.relative_to(PACKAGE_DIR)),
+            "sha256": sha256_file(weights),
+            "metadata_sha256": sha256_file(weights.with_suffix(".json")),
+        }
+    text = registry.read_text()
+    head = text[: text.index("\ncheckpoints:")]
+    body = yaml.safe_dump({"checkpoints": entries}, sort_keys=True) if entries else \
+        "checkpoints: {}\n"
+    registry.write_text(head + "\n" + body)
+    return entries
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", action="append", default=[], help="confounded ID (repeat)")
+    p.add_argument("--methods", default="causal,cql,trex")
+    p.add_argument("--budget", choices=list(BUDGETS), default="small")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--register", action="store_true", help="update registry.yaml and the doc")
+    args = p.parse_args()
+    os.chdir(ROOT)  # the commands recorded in the metadata use paths relative to the repo
+    for env_id in args.env:
+        for method in args.methods.split(","):
+            fit_one(env_id, method, args.budget, args.threads)
+    if args.register:
+        write_registry_section()
+        package_registry.cache_clear()
+        checkpoint_report.main(["--out", str(ROOT / "docs" / "checkpoints.md")])
+
+
+if __name__ == "__main__":
+    main()
