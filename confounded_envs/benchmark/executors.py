@@ -72,6 +72,9 @@ class LocalExecutor:
 
     def map(self, configs: Sequence[RunConfig]) -> Iterator[JobResult]:
         if self.workers == 1:
+            # One thread here too: torch's default (all cores) next to any other busy
+            # process makes its threads wait on each other; SAC ran 30x slower that way.
+            _worker_init()
             for cfg in configs:
                 yield _run_safely(cfg, "bar")
             return
