@@ -177,9 +177,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         torch.set_default_device(resolve_device(args.device))
     command = "python -m potentials.fit " + " ".join(
         sys.argv[1:] if argv is None else list(argv))
-    weights, metrics = fit(args.env, args.method, args.dataset, cfg, args.out,
-                           progress=not args.no_progress, download=args.download,
-                           command=command)
+    try:
+        weights, metrics = fit(args.env, args.method, args.dataset, cfg, args.out,
+                               progress=not args.no_progress, download=args.download,
+                               command=command)
+    except (ValueError, FileNotFoundError) as e:  # bad input: the message says what to do
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(f"wrote {weights} and {weights.with_suffix('.json')}")
     print(json.dumps(metrics, indent=2))
     if args.register:

@@ -70,8 +70,7 @@ def test_rerun_resumes_instead_of_retraining(tiny_levels, tmp_path):
     main(_cmd("causal", tiny_levels, out))
     assert log.read_text() == first
     assert (out / ID / "causal.safetensors").read_bytes() == weights
-    with pytest.raises(ValueError, match="another configuration"):
-        main(_cmd("causal", tiny_levels, out, "--seed", "1"))
+    assert main(_cmd("causal", tiny_levels, out, "--seed", "1")) == 2
 
 
 def test_flags_carry_the_method_defaults_and_help():
@@ -84,8 +83,7 @@ def test_flags_carry_the_method_defaults_and_help():
         parse_args(["--env", ID, "--method", "nope", "--dataset", "x"])
 
 
-def test_missing_dataset_is_a_clear_error(minari_tmp, tmp_path):
-    from potentials.datasets import DatasetNotFoundError
-
-    with pytest.raises(DatasetNotFoundError, match="potentials.collect"):
-        main(_cmd("trex", ["confounded/hopper/nothing-v0"], tmp_path))
+def test_missing_dataset_is_a_clear_error(minari_tmp, tmp_path, capsys):
+    assert main(_cmd("trex", ["confounded/hopper/nothing-v0"], tmp_path)) == 2
+    err = capsys.readouterr().err
+    assert "confounded/hopper/nothing-v0" in err and "python -m potentials.collect" in err
