@@ -19,14 +19,6 @@ ENV = "ConfoundedHopper-v5-mask2"
 TINY = {"batch_size": 250, "hidden": 32, "critic_lr": 1e-3, "actor_lr": 1e-3}
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def _hopper_episodes(n: int, T: int, seed: int = 0) -> list[dict]:
     """Random Hopper-shaped episodes (11-dim obs, 3-dim actions), some terminated."""
     rng = np.random.default_rng(seed)

@@ -75,7 +75,8 @@ def test_rerun_resumes_instead_of_retraining(tiny_levels, tmp_path):
 
 def test_flags_carry_the_method_defaults_and_help():
     _, cfg = parse_args(["--env", ID, "--method", "causal", "--dataset", "x"])
-    assert (cfg.batch_size, cfg.gamma, cfg.n_alternatives, cfg.value_epochs) == (1028, 0.99, 25, 200)
+    assert (cfg.batch_size, cfg.gamma, cfg.n_alternatives) == (1028, 0.99, 25)
+    assert (cfg.model_epochs, cfg.value_epochs, cfg.target_update_every) == (50, 200, 3)
     assert (cfg.policy_lr, cfg.model_lr, cfg.value_lr, cfg.tau) == (1e-4, 1e-5, 1e-4, 0.005)
     _, cfg = parse_args(["--env", ID, "--method", "cql", "--dataset", "x", "--cql-alpha", "10"])
     assert cfg.cql_alpha == 10.0 and cfg.batch_size == 1028

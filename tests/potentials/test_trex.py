@@ -19,14 +19,6 @@ ENV = "ConfoundedHopper-v5-mask2"
 TINY = {"n_pairs": 1000, "hidden": 32, "lr": 1e-3, "val_fraction": 0.25, "n_val_pairs": 500}
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def _ranked(n_eps: int = 40, seed: int = 0) -> OfflineArrays:
     """Episodes of 30-70 steps whose return is their level ``c``, seen noisily in ``s[:, 0]``."""
     rng = np.random.default_rng(seed)
