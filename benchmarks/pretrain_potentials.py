@@ -30,9 +30,17 @@ ROOT = PACKAGE_DIR.parent
 OUT = PACKAGE_DIR / "checkpoints"
 
 # Epoch budgets these 2-core machines afford (the paper: causal 50 + 200, CQL ~1M steps).
+# NOTE: with ~300k transitions, 40 epochs are ~12k gradient steps, against the paper's
+# ~600k (200 epochs of 3M). The value bound converges only as fast as its targets move:
+# the paper's tau 0.005 every 3 steps gives ~1000 target time constants over 600k steps,
+# but only ~20 over 12k, and a fit with it was still rising linearly after 40 epochs
+# (potential >= return-to-go on 60% of states). The small budget therefore moves the
+# targets at tau 0.05 every step (~600 time constants in 12k steps); recorded in the
+# checkpoint's hyperparameters.
 BUDGETS = {
     "small": {
-        "causal": ["--model-epochs", "10", "--value-epochs", "40", "--bf16-targets"],
+        "causal": ["--model-epochs", "10", "--value-epochs", "40", "--bf16-targets",
+                   "--tau", "0.05", "--target-update-every", "1"],
         "cql": ["--epochs", "10"],
         "trex": ["--epochs", "20"],
     },
