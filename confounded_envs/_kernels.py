@@ -32,7 +32,7 @@ def _heads_row(x, w1, b1, ws, bs, wo, bo, use_min):  # pragma: no cover - compil
             s = b1[k * hdim + j]
             for i in range(x.shape[0]):
                 s += x[i] * w1[i, k * hdim + j]
-            h[j] = s if s > 0 else 0.0
+            h[j] = 0.0 if s <= 0 else s  # NaN stays NaN, as with np.maximum
         for layer in range(ws.shape[0]):
             for j in range(hdim):
                 g[j] = bs[layer, k, j]
@@ -42,10 +42,12 @@ def _heads_row(x, w1, b1, ws, bs, wo, bo, use_min):  # pragma: no cover - compil
                     for j in range(hdim):
                         g[j] += hi * ws[layer, k, i, j]
             for j in range(hdim):
-                h[j] = g[j] if g[j] > 0 else 0.0
+                h[j] = 0.0 if g[j] <= 0 else g[j]
         s = bo[k]
         for i in range(hdim):
             s += h[i] * wo[k, i]
+        if s != s:  # NaN in, NaN out (as np.min does on the batch path)
+            return s
         if use_min:
             acc = min(acc, s)
         else:

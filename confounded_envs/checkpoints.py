@@ -180,7 +180,7 @@ def load_checkpoint(
             f"gives {obs_dim}-dim ones (checkpoint made for {metadata.env_id}, mask "
             f"{metadata.mask}); fit one for this env with `python -m potentials.fit`."
         )
-    if env_id is not None and metadata.env_id != env_id and metadata.obs_dim == obs_dim:
+    if env_id is not None and metadata.env_id != env_id:
         # Same size but another env/mask: applying it would be silently wrong.
         raise CheckpointError(f"checkpoint {weights} was made for {metadata.env_id}, not {env_id}.")
     return Checkpoint(tensors=load_file(str(weights)), metadata=metadata, path=weights)

@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import load_env_creator
 
-from confounded_envs.checkpoints import load_checkpoint
+from confounded_envs.checkpoints import Checkpoint, load_checkpoint
 from confounded_envs.masks import validate_mask
 from confounded_envs.potential import MLPPotential, Potential, as_potential
 from confounded_envs.registry import (
@@ -84,6 +84,8 @@ def resolve_shaping(
     """
     if shaping is None or (isinstance(shaping, str) and shaping.lower() == "none"):
         return None, None
+    if isinstance(shaping, Checkpoint):
+        return MLPPotential(shaping), shaping.metadata.method
     if not isinstance(shaping, (str, Path)):
         if not callable(shaping):
             raise ValueError(
@@ -147,7 +149,6 @@ def _shape(env, wrapper, obs_dim, env_id, base_id, shaping, beta, gamma_pbrs, re
 def make_confounded(
     base_id: str,
     mask: Iterable[int],
-    env_id: str | None = None,
     shaping: Shaping = None,
     beta: float | None = None,
     gamma_pbrs: float = 1.0,
@@ -160,7 +161,6 @@ def make_confounded(
     Args:
         base_id: the Gymnasium task, e.g. ``"Hopper-v5"``.
         mask: 0-based observation dims to hide.
-        env_id: the confounded ID (set by registration; used to find checkpoints).
         shaping: ``None``, ``"causal" | "cql" | "trex"``, a checkpoint path, or a callable
             ``obs -> float`` on the masked observation.
         beta: PBRS scale; defaults to the paper's value for this task and method.
@@ -169,7 +169,9 @@ def make_confounded(
         **base_kwargs: passed to the base env (e.g. ``render_mode``).
     """
     env = _masked_env(base_id, mask, base_kwargs)
-    env_id = env_id or confounded_id(base_id, env.mask.dims)
+    # The ID is derived from the mask actually applied (not taken from the spec), so a
+    # mask= override can never pick up the potential of another mask.
+    env_id = confounded_id(base_id, env.mask.dims)
     obs_dim = env.observation_space.shape[0]
     return _shape(env, PotentialShapedReward, obs_dim, env_id, base_id,
                   shaping, beta, gamma_pbrs, registry, checkpoint_dir)
@@ -179,7 +181,6 @@ def make_confounded_vector(
     num_envs: int,
     base_id: str,
     mask: Iterable[int],
-    env_id: str | None = None,
     shaping: Shaping = None,
     beta: float | None = None,
     gamma_pbrs: float = 1.0,
@@ -200,7 +201,7 @@ def make_confounded_vector(
     fns = [_SubEnvFactory(base_id, mask, base_kwargs, max_episode_steps) for _ in range(num_envs)]
     vec_cls = {"sync": gym.vector.SyncVectorEnv, "async": gym.vector.AsyncVectorEnv}[vectorization]
     envs = vec_cls(fns, autoreset_mode=gym.vector.AutoresetMode(autoreset_mode))
-    env_id = env_id or confounded_id(base_id, sorted(mask))
+    env_id = confounded_id(base_id, sorted(mask))
     obs_dim = envs.single_observation_space.shape[0]
     return _shape(envs, VectorPotentialShapedReward, obs_dim, env_id, base_id,
                   shaping, beta, gamma_pbrs, registry, checkpoint_dir)
@@ -251,7 +252,7 @@ def register_confounded(
             entry_point=ENTRY_POINT,
             vector_entry_point=VECTOR_ENTRY_POINT,
             max_episode_steps=steps,
-            kwargs={"base_id": base_id, "mask": list(dims), "env_id": env_id},
+            kwargs={"base_id": base_id, "mask": list(dims)},
         )
     return env_id
 

@@ -169,7 +169,8 @@ def find_checkpoint(
     order += [("registry", r) for r in registries] + [("dir", d) for d in directories]
     if user_registry_path().is_file():
         order.append(("registry", user_registry_path()))
-    for kind, src in order:
+    n_explicit = bool(registry) + bool(checkpoint_dir)
+    for i, (kind, src) in enumerate(order):
         entry = (
             load_registry(src).checkpoints.get((env_id, method))
             if kind == "registry"
@@ -177,6 +178,14 @@ def find_checkpoint(
         )
         if entry is not None:
             return entry
+        if i == n_explicit - 1:
+            # A source the caller named must have it: falling through to other
+            # potentials would shape with one they did not ask for.
+            raise FileNotFoundError(
+                f"no {method!r} potential for {env_id} in "
+                + " or ".join(f"{k} {s}" for k, s in order[:n_explicit])
+                + f" (a directory must hold {env_id}/{method}.safetensors and .json)."
+            )
     return package_registry().checkpoints.get((env_id, method))
 
 
@@ -206,7 +215,7 @@ def add_checkpoint_entry(
     data = data or {"version": 1, "checkpoints": {}}
     weights_p, meta_p = checkpoint_paths(Path(weights).resolve())
     try:
-        rel = str(weights_p.relative_to(reg.resolve().parent))
+        rel = str(weights_p.relative_to(reg.absolute().parent))
     except ValueError:
         rel = str(weights_p)
     entry = {"path": rel, "sha256": sha256_file(weights_p), "metadata_sha256": sha256_file(meta_p)}

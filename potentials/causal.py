@@ -37,7 +37,14 @@ __all__ = ["CausalConfig", "Prepared", "fit_causal", "prepare_targets", "alterna
 
 @dataclass
 class CausalConfig:
-    """Offline hyperparameters; defaults are the paper's (Table "Offline Hyper Parameters")."""
+    """Offline hyperparameters; defaults are the paper's (Table "Offline Hyper Parameters").
+
+    Where the paper is silent or ambiguous the defaults follow the authors' public
+    implementation as the project's issue reports it: targets updated every 3 steps
+    (the table's "Policy Training Frequency 3"; its "Target Update Interval" is 1),
+    plain ReLU MLPs (the table lists "3 residual blocks"), rewards standardised
+    ``(y - mean) / std`` for the paper's "mean-normalised" (stored in the checkpoint).
+    """
 
     gamma: float = 0.99
     """discount of the value bound"""
@@ -106,7 +113,7 @@ def _models(d: int, a: int, cfg: CausalConfig) -> tuple[TanhGaussian, TanhGaussi
 
 def _phase1(t, policy, model, cfg: CausalConfig, trainer: Trainer) -> list[dict]:
     n = len(t["y"])
-    split = torch.randperm(n, generator=torch.Generator().manual_seed(cfg.seed + 1))
+    split = torch.randperm(n, generator=torch.Generator().manual_seed(cfg.seed + 1), device="cpu")
     n_val = max(1, int(cfg.val_fraction * n)) if n > 20 else 0
     val, train = split[:n_val], split[n_val:]
     delta = t["s_next"] - t["s"]
@@ -176,13 +183,19 @@ def prepare_targets(policy, model, t, cfg: CausalConfig, chunk: int = 8192) -> P
         p, s_alt = alternatives(policy, model, t["s"][sl], t["x"][sl], cfg, gen)
         ps.append(p)
         alts.append(s_alt)
-    # On a truncated (not terminated) step bootstrap from the model's predicted next state.
+    return Prepared(p=torch.cat(ps), s_alt=torch.cat(alts), s_next=bootstrap_states(model, t))
+
+
+@torch.no_grad()
+def bootstrap_states(model, t) -> torch.Tensor:
+    """The next state each step bootstraps from: on a truncated (not terminated) step the
+    model's predicted next state (the authors' choice), else the logged one."""
     trunc = t["truncated"] & ~t["terminated"]
     s_next = t["s_next"].clone()
     if trunc.any():
         d_mu, _ = model.dist(torch.cat([t["s"][trunc], t["x"][trunc]], -1))
         s_next[trunc] = t["s"][trunc] + d_mu
-    return Prepared(p=torch.cat(ps), s_alt=torch.cat(alts), s_next=s_next)
+    return s_next
 
 
 def _target(target_v, prep_p, s_alt, s_next, y, done, b, vmin, vmax, cfg: CausalConfig):
@@ -222,14 +235,15 @@ def fit_value(
     done = t["terminated"].float()
     n = len(t["y"])
     n_batches = (n + cfg.batch_size - 1) // cfg.batch_size
-    fresh_gen = torch.Generator().manual_seed(cfg.seed + 4)
+    s_boot = bootstrap_states(models[1], t) if prep is None else None
 
     def epoch(ep: int) -> dict[str, float]:
         tot, v_mean = 0.0, 0.0
         for i, idx in enumerate(minibatches(n, cfg.batch_size, trainer.generator)):
             if prep is None:
-                p, s_alt = alternatives(*models, t["s"][idx], t["x"][idx], cfg, fresh_gen)
-                s_next = t["s_next"][idx]
+                # Fresh draws from the trainer's generator: resumable like everything else.
+                p, s_alt = alternatives(*models, t["s"][idx], t["x"][idx], cfg, trainer.generator)
+                s_next = s_boot[idx]
             else:
                 p, s_alt, s_next = prep.p[idx], prep.s_alt[idx], prep.s_next[idx]
             with torch.no_grad():
@@ -261,7 +275,8 @@ def fit_causal(
     """
     torch.manual_seed(cfg.seed)
     t = arrays.tensors()
-    trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress)
+    trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress,
+                      data_fingerprint=arrays.fingerprint())
     policy, model = _models(t["s"].shape[1], t["x"].shape[1], cfg)
     hist1 = _phase1(t, policy, model, cfg, trainer)
     policy.requires_grad_(False)

@@ -71,6 +71,17 @@ class OfflineArrays:
     truncated: np.ndarray
     episode: np.ndarray
 
+    def fingerprint(self) -> str:
+        """sha256 of the arrays: a run directory is only resumed on the same data."""
+        import hashlib
+
+        h = hashlib.sha256()
+        for v in asdict(self).values():
+            a = np.ascontiguousarray(v)
+            h.update(str((a.dtype, a.shape)).encode())
+            h.update(a.tobytes())
+        return h.hexdigest()
+
     def tensors(self) -> dict:
         import torch
 

@@ -77,12 +77,24 @@ class Trainer:
     """Runs phases in ``run_dir`` with per-epoch snapshots and CSV logs."""
 
     def __init__(self, run_dir: str | Path, config: dict[str, Any], seed: int,
-                 progress: bool = True):
+                 progress: bool = True, data_fingerprint: str | None = None):
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.progress = progress
         self.generator = torch.Generator().manual_seed(seed)
         self._check_config(config)
+        if data_fingerprint is not None:
+            self._check_data(data_fingerprint)
+
+    def _check_data(self, fingerprint: str) -> None:
+        """Snapshots of other data must not be resumed: the weights would be silently wrong."""
+        path = self.run_dir / "data.sha256"
+        if path.exists() and path.read_text().strip() != fingerprint:
+            raise ConfigMismatch(
+                f"{self.run_dir} holds a fit on other data (datasets, mask or their contents "
+                "differ). Use another output directory, or delete it to start over."
+            )
+        path.write_text(fingerprint + "\n")
 
     def _check_config(self, config: dict[str, Any]) -> None:
         path = self.run_dir / "config.json"
@@ -106,7 +118,9 @@ class Trainer:
             metrics = {"epoch": epoch, **phase.epoch_fn(epoch)}
             history.append(metrics)
             for name, metric in phase.select.items():
-                if name not in best or metrics[metric] < best[name]["value"]:
+                value = metrics[metric]
+                # NaN never wins, and a NaN best (older snapshots) loses to anything.
+                if value == value and (name not in best or not best[name]["value"] <= value):
                     state = copy.deepcopy(phase.modules[name].state_dict())
                     best[name] = {"value": metrics[metric], "epoch": epoch, "state": state}
             self._save(snap, phase, history, best)

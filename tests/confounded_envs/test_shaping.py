@@ -272,3 +272,36 @@ def test_wrapper_direct_use():
     env = PotentialShapedReward(gym.make("Hopper-v5"), phi_height, beta=1.0)
     _, info = env.reset(seed=0)
     assert info["potential"] == pytest.approx(phi_height(env.unwrapped._get_obs()))
+
+
+def test_partial_reset_keeps_other_rows(tiny_checkpoint_dir):
+    """reset(options={"reset_mask": ...}) re-bases only the reset rows (DISABLED mode)."""
+    envs = gym.make_vec(ID, num_envs=2, vectorization_mode="vector_entry_point",
+                        shaping=phi_height, beta=1.0, autoreset_mode=AutoresetMode.DISABLED)
+    envs.reset(seed=[0, 1])
+    _, _, _, _, info = envs.step(envs.action_space.sample())
+    before = envs._phi.copy()
+    obs, info = envs.reset(options={"reset_mask": np.array([True, False])})
+    assert envs._phi[0] == pytest.approx(phi_height(obs[0]))
+    assert envs._phi[1] == before[1]  # row 1 was not reset: its phi(s) is kept
+
+
+def test_mask_override_cannot_use_another_masks_potential(tiny_checkpoint_dir):
+    with pytest.raises(FileNotFoundError, match="ConfoundedHopper-v5-mask3"):
+        gym.make(ID, mask=[3], shaping="causal", checkpoint_dir=tiny_checkpoint_dir)
+
+
+def test_named_source_without_the_entry_is_an_error(tiny_checkpoint_dir, tmp_path):
+    with pytest.raises(FileNotFoundError, match="no 'causal' potential .* in dir"):
+        gym.make(ID, shaping="causal", checkpoint_dir=tmp_path / "typo")
+    reg = tmp_path / "reg.yaml"
+    add_checkpoint_entry(reg, ID, "trex", tiny_checkpoint_dir / ID / "trex.safetensors")
+    with pytest.raises(FileNotFoundError, match="in registry"):
+        gym.make(ID, shaping="causal", registry=reg)
+
+
+def test_nan_observation_gives_nan_potential_on_both_paths(tmp_path):
+    pot = MLPPotential(load_checkpoint(write_tiny_checkpoint(tmp_path / "c")))
+    obs = np.zeros((2, 10))
+    obs[:, 3] = np.nan
+    assert np.isnan(pot(obs)).all() and np.isnan(pot.row(obs[0]))

@@ -158,3 +158,26 @@ def test_fresh_and_precomputed_alternatives_both_train(tmp_path):
     for out in (a, b):
         assert np.isfinite(out.history["phase2_value"][-1]["value_loss"])
         assert out.network["reduce"] == "min" and len(out.network["clip"]) == 2
+
+
+def test_run_dir_refuses_other_data(tmp_path):
+    cfg = CausalConfig(model_epochs=1, value_epochs=1, **SMALL)
+    fit_causal(_arrays(seed=0), cfg, tmp_path, progress=False)
+    with pytest.raises(ConfigMismatch, match="other data"):
+        fit_causal(_arrays(seed=1), cfg, tmp_path, progress=False)
+
+
+def test_nan_loss_never_becomes_the_selected_state(tmp_path):
+    from potentials.training import Phase
+
+    net = torch.nn.Linear(1, 1)
+    losses = iter([float("nan"), 2.0, 1.0, float("nan")])
+
+    def epoch(ep):
+        with torch.no_grad():
+            net.weight.fill_(ep)
+        return {"val": next(losses)}
+
+    Trainer(tmp_path, {}, 0, progress=False).run(
+        Phase("p", 4, {"net": net}, {}, epoch, select={"net": "val"}))
+    assert net.weight.item() == 2.0  # the epoch with the lowest finite loss

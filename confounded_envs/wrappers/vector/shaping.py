@@ -44,15 +44,17 @@ class VectorPotentialShapedReward(VectorWrapper):
         self._all = np.ones(self.num_envs, dtype=bool)  # the info "_key" masks: every sub-env
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        # Read the mask first: Gymnasium's vector envs pop it from the options dict.
+        reset_mask = (kwargs.get("options") or {}).get("reset_mask")
+        reset_mask = None if reset_mask is None else np.array(reset_mask, dtype=bool)
         obs, info = self.env.reset(**kwargs)
         phi = self.potential(obs)
-        reset_mask = (kwargs.get("options") or {}).get("reset_mask")
         if reset_mask is None:
             self._phi = phi
             self._just_done[:] = False
         else:
             self._phi = np.where(reset_mask, phi, self._phi)
-            self._just_done &= ~np.asarray(reset_mask)
+            self._just_done &= ~reset_mask
         info["potential"] = self._phi.copy()
         return obs, info
 
@@ -76,6 +78,10 @@ class VectorPotentialShapedReward(VectorWrapper):
         self._phi = phi_obs
         info["original_reward"] = np.asarray(reward).copy()
         info["shaping_reward"] = shaping
-        info["potential"] = phi_next
+        # phi of the returned observation, as the single-env wrapper reports it (for
+        # SAME_STEP rows that finished, that is the reset observation).
+        done = term | trunc
+        same = self.autoreset_mode == AutoresetMode.SAME_STEP
+        info["potential"] = np.where(done, phi_obs, phi_next) if same else phi_next
         info["_original_reward"] = info["_shaping_reward"] = info["_potential"] = self._all
         return obs, reward + shaping, term, trunc, info
