@@ -1,0 +1,49 @@
+"""A small, committed sample of a task's offline data for the checkpoint tests.
+
+    MINARI_DATASETS_PATH=data/minari python benchmarks/make_test_sample.py --task Hopper-v5
+
+Writes ``tests/data/<name>_sample.npz``: 5000 seeded rows of the pooled simple, medium
+and expert datasets, with the full observation, the raw discounted return-to-go
+(gamma 0.99) and the number of remaining steps, so a test can normalise the
+return-to-go with any checkpoint's reward statistics and compare the potential with
+it. The datasets themselves stay out of git (they are large).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+import confounded_envs
+from confounded_envs.registry import package_registry
+from potentials.data import load_transitions
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", default="Hopper-v5")
+    p.add_argument("--n", type=int, default=5000)
+    p.add_argument("--gamma", type=float, default=0.99)
+    args = p.parse_args()
+    task = package_registry().tasks[args.task]
+    env_id = confounded_envs.register_confounded(args.task, mask=[0])
+    ids = [f"confounded/{task.name}/{lv}-v0" for lv in ("simple", "medium", "expert")]
+    tr = load_transitions(ids, env_id)
+    full = np.empty((len(tr), task.obs_dim), dtype=np.float32)
+    full[:, list(tr.mask)] = tr.hidden_obs
+    full[:, [d for d in range(task.obs_dim) if d not in tr.mask]] = tr.obs
+    rtg = tr.returns_to_go(args.gamma)
+    ends = np.r_[np.flatnonzero(tr.episode[1:] != tr.episode[:-1]), len(tr) - 1]
+    remaining = np.repeat(ends, np.diff(np.r_[-1, ends])) - np.arange(len(tr)) + 1
+    rows = np.random.default_rng(0).choice(len(tr), size=args.n, replace=False)
+    out = Path(__file__).resolve().parents[1] / "tests" / "data" / f"{task.name}_sample.npz"
+    np.savez_compressed(out, obs=full[rows], rtg=rtg[rows], remaining=remaining[rows],
+                        dataset_index=tr.dataset_index[rows], gamma=args.gamma,
+                        datasets=np.array(ids))
+    print(f"wrote {out} ({out.stat().st_size // 1024} KiB)")
+
+
+if __name__ == "__main__":
+    main()
