@@ -29,6 +29,7 @@ from confounded_envs.masks import validate_mask
 from confounded_envs.potential import MLPPotential, Potential, as_potential
 from confounded_envs.registry import (
     METHODS,
+    CheckpointNotFoundError,
     TaskEntry,
     confounded_id,
     find_checkpoint,
@@ -93,7 +94,12 @@ def resolve_shaping(
             )
         return as_potential(shaping), None
     if isinstance(shaping, str) and shaping in METHODS:
-        entry = find_checkpoint(env_id, shaping, registry, checkpoint_dir)
+        try:
+            entry = find_checkpoint(env_id, shaping, registry, checkpoint_dir)
+        except CheckpointNotFoundError as e:
+            raise CheckpointNotFoundError(
+                f"{e} Make one with\n  {fit_command(env_id, shaping, _task(base_id))}"
+            ) from None
         if entry is None:
             raise ValueError(
                 f"no {shaping!r} potential is registered for {env_id}. Make one with\n  "

@@ -35,6 +35,7 @@ __all__ = [
     "CHECKPOINTS_ENV_VAR",
     "TaskEntry",
     "CheckpointEntry",
+    "CheckpointNotFoundError",
     "Registry",
     "load_registry",
     "package_registry",
@@ -55,6 +56,10 @@ def user_registry_path() -> Path:
     """The per-user registry that ``potentials.fit --register`` writes by default."""
     base = os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config"
     return Path(base) / "confounded-envs" / "registry.yaml"
+
+
+class CheckpointNotFoundError(FileNotFoundError, ValueError):
+    """No potential for (env ID, method) where the caller said to look."""
 
 
 def confounded_id(base_id: str, mask: tuple[int, ...] | list[int]) -> str:
@@ -181,7 +186,7 @@ def find_checkpoint(
         if i == n_explicit - 1:
             # A source the caller named must have it: falling through to other
             # potentials would shape with one they did not ask for.
-            raise FileNotFoundError(
+            raise CheckpointNotFoundError(
                 f"no {method!r} potential for {env_id} in "
                 + " or ".join(f"{k} {s}" for k, s in order[:n_explicit])
                 + f" (a directory must hold {env_id}/{method}.safetensors and .json)."

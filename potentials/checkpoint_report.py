@@ -59,6 +59,31 @@ def commands(registry) -> list[str]:
     return out
 
 
+PREAMBLE = """# Packaged potentials
+
+Made by `benchmarks/pretrain_potentials.py` (the `potentials.fit` commands are listed
+below) on the datasets of `docs/datasets.md`, on the project's 2-core CPU machine,
+and regenerated from the checkpoints' own metadata by
+`python -m potentials.checkpoint_report --out docs/checkpoints.md`.
+
+**Budgets are smaller than the paper's** (its 50 + 200 causal epochs on 3M transitions
+are ~600k gradient steps; CQL ~1M steps). The small budget fits the causal bound for
+40 value epochs (~12k gradient steps on ~300k transitions) and, so that the bound
+converges in that many steps, moves its target networks at tau 0.05 every step instead
+of the paper's 0.005 every 3 steps (~600 target time constants against the paper's
+~1000; with the paper's rate the bound was still rising linearly after 40 epochs and
+lay above the return-to-go on only 60% of the states). The exact hyperparameters of
+each checkpoint are in its JSON (`hyperparameters`).
+
+Columns: potentials and returns-to-go are in normalised-reward units (rewards
+standardised with the data's mean and std, gamma 0.99). For the causal bound the share
+of states whose potential is at least the discounted return-to-go should be close to
+100% (it is an upper bound); for CQL (a conservative value) and T-REX (a learned
+reward, not a value) the share is reported but has no target.
+
+"""
+
+
 def report(registry) -> str:
     head = [
         "| env | method | transitions | epochs | final losses | per dataset: mean potential "
@@ -66,7 +91,8 @@ def report(registry) -> str:
         "share overall | size | sha256 |",
         "|---|---|---:|---|---|---|---:|---:|---|",
     ]
-    return "\n".join(head + rows(registry) + ["", "Commands:", ""] + commands(registry)) + "\n"
+    body = head + rows(registry) + ["", "Commands:", ""] + commands(registry)
+    return PREAMBLE + "\n".join(body) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
