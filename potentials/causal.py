@@ -276,7 +276,7 @@ def fit_causal(
     torch.manual_seed(cfg.seed)
     t = arrays.tensors()
     trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress,
-                      data_fingerprint=arrays.fingerprint())
+                      data_fingerprint=arrays.fingerprint(), extendable=("value_epochs",))
     policy, model = _models(t["s"].shape[1], t["x"].shape[1], cfg)
     hist1 = _phase1(t, policy, model, cfg, trainer)
     policy.requires_grad_(False)

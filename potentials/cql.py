@@ -209,7 +209,7 @@ def fit_cql(arrays: OfflineArrays, cfg: CQLConfig, run_dir: str | Path,
     t = arrays.tensors()
     d, a = t["s"].shape[1], t["x"].shape[1]
     trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress,
-                      data_fingerprint=arrays.fingerprint())
+                      data_fingerprint=arrays.fingerprint(), extendable=("epochs",))
     learner = _Learner(d, a, cfg)
     done = t["terminated"].float()
     n = len(t["y"])

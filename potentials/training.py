@@ -77,7 +77,12 @@ class Trainer:
     """Runs phases in ``run_dir`` with per-epoch snapshots and CSV logs."""
 
     def __init__(self, run_dir: str | Path, config: dict[str, Any], seed: int,
-                 progress: bool = True, data_fingerprint: str | None = None):
+                 progress: bool = True, data_fingerprint: str | None = None,
+                 extendable: tuple[str, ...] = ()):
+        """``extendable``: config keys that may grow between runs (the last phase's epochs):
+        rerunning with more epochs continues the fit; the result equals a fit run with
+        that many epochs from the start (nothing depends on the total)."""
+        self.extendable = extendable
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.progress = progress
@@ -99,7 +104,12 @@ class Trainer:
     def _check_config(self, config: dict[str, Any]) -> None:
         path = self.run_dir / "config.json"
         text = json.dumps(config, indent=2, sort_keys=True, default=str)
-        if path.exists() and path.read_text() != text + "\n":
+
+        def fixed(c: dict[str, Any]) -> dict[str, Any]:
+            return {k: v for k, v in c.items() if k not in self.extendable}
+
+        if path.exists() and fixed(json.loads(path.read_text())) != fixed(
+                json.loads(text)):
             raise ConfigMismatch(
                 f"{self.run_dir} holds a fit made with another configuration ({path}). "
                 "Use another output directory, or delete it to start over."
@@ -113,6 +123,11 @@ class Trainer:
         best: dict[str, Any] = {}
         if snap.exists():
             history, best = self._load(snap, phase)
+        if len(history) > phase.epochs:
+            raise ConfigMismatch(
+                f"{self.run_dir} already holds {len(history)} epochs of {phase.name}, more than "
+                f"the {phase.epochs} asked; ask for at least {len(history)} or use another dir."
+            )
         bar = _progress(phase, len(history), self.progress)
         for epoch in range(len(history), phase.epochs):
             metrics = {"epoch": epoch, **phase.epoch_fn(epoch)}

@@ -206,7 +206,7 @@ def _fit(arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path,
     s = torch.as_tensor(np.asarray(arrays.s, dtype=np.float32))
     train, val = _split(Episodes.from_arrays(arrays.episode, arrays.y), cfg)
     trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress,
-                      data_fingerprint=arrays.fingerprint())
+                      data_fingerprint=arrays.fingerprint(), extendable=("epochs",))
     torch.manual_seed(cfg.seed + 3)  # network init
     net = HeadsMLP(s.shape[1], 1, cfg.hidden, cfg.layers)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -146,8 +146,8 @@ def test_other_config_in_same_run_dir_is_refused(tmp_path):
     cfg = CausalConfig(model_epochs=1, value_epochs=1, **SMALL)
     fit_causal(_arrays(), cfg, tmp_path, progress=False)
     with pytest.raises(ConfigMismatch, match="another configuration"):
-        fit_causal(_arrays(), CausalConfig(model_epochs=1, value_epochs=2, **SMALL), tmp_path,
-                   progress=False)
+        fit_causal(_arrays(), CausalConfig(model_epochs=1, value_epochs=1, tau=0.01, **SMALL),
+                   tmp_path, progress=False)
 
 
 def test_fresh_and_precomputed_alternatives_both_train(tmp_path):
@@ -181,3 +181,17 @@ def test_nan_loss_never_becomes_the_selected_state(tmp_path):
     Trainer(tmp_path, {}, 0, progress=False).run(
         Phase("p", 4, {"net": net}, {}, epoch, select={"net": "val"}))
     assert net.weight.item() == 2.0  # the epoch with the lowest finite loss
+
+
+def test_more_value_epochs_continue_to_the_same_weights(tmp_path):
+    cfg = dict(model_epochs=1, **SMALL)
+    ref = fit_causal(_arrays(), CausalConfig(value_epochs=3, **cfg), tmp_path / "ref",
+                     progress=False)
+    fit_causal(_arrays(), CausalConfig(value_epochs=1, **cfg), tmp_path / "grow", progress=False)
+    grown = fit_causal(_arrays(), CausalConfig(value_epochs=3, **cfg), tmp_path / "grow",
+                       progress=False)
+    for k, v in ref.tensors.items():
+        np.testing.assert_array_equal(v, grown.tensors[k])
+    with pytest.raises(ConfigMismatch, match="already holds 3 epochs"):
+        fit_causal(_arrays(), CausalConfig(value_epochs=2, **cfg), tmp_path / "grow",
+                   progress=False)
