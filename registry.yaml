@@ -66,4 +66,17 @@ tasks:
     beta: {causal: 0.1, cql: 0.1, trex: 1.0}
     masks:
       "36": x-distance from the ball to the target
-checkpoints: {}
+checkpoints:
+  ConfoundedHopper-v5-mask2:
+    causal:
+      metadata_sha256: 629cbf6463be94095d2430ace2a9caafbe57fe43505fd9797833b5a7875079bd
+      path: checkpoints/ConfoundedHopper-v5-mask2/causal.safetensors
+      sha256: 78ba6995176f97cc7f1e9ab130191ae399dad600109991190c09eb1349f7286f
+    cql:
+      metadata_sha256: e7781ed441c0943fb1ba84c9f1c4c3867fadbe4aa1d0e944d65d2d1abbda37fb
+      path: checkpoints/ConfoundedHopper-v5-mask2/cql.safetensors
+      sha256: 5a8ee328a9992bfdc0566ed3023ffc9c413f2d1274e7ea31663672d61bf72c1d
+    trex:
+      metadata_sha256: 640f4cd85cb748073e71cc4ecb463b8053f864fbd7c8bd65b2a0ede69ed2cef7
+      path: checkpoints/ConfoundedHopper-v5-mask2/trex.safetensors
+      sha256: be899cbed22fbcc93cb204c2501e3ebca18c6b51c4e1e1c986c49fd5c98d14a7
