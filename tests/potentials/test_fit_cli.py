@@ -22,9 +22,9 @@ TINY = {
 }
 
 
-def _cmd(method, datasets, out, *extra):
+def _cmd(method, datasets, out, *extra, env=ID):
     ds = [a for d in datasets for a in ("--dataset", d)]
-    return ["--env", ID, "--method", method, *ds, "--out", str(out), "--no-progress",
+    return ["--env", env, "--method", method, *ds, "--out", str(out), "--no-progress",
             "--threads", "1", *TINY[method], *extra]
 
 
@@ -54,10 +54,11 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
 
 def test_register_without_value_feeds_plain_gym_make(tiny_levels, tmp_path):
     out = tmp_path / "ckpt"
+    env_id = "ConfoundedHopper-v5-mask1"  # no packaged potential
     with pytest.raises(ValueError, match="python -m potentials.fit"):
-        gym.make(ID, shaping="trex")
-    main(_cmd("trex", tiny_levels, out, "--register"))
-    env = gym.make(ID, shaping="trex")  # found through the user registry, no arguments
+        gym.make(env_id, shaping="trex")
+    main(_cmd("trex", tiny_levels, out, "--register", env=env_id))
+    env = gym.make(env_id, shaping="trex")  # found through the user registry, no arguments
     assert np.isfinite(env.reset(seed=0)[1]["potential"])
 
 
