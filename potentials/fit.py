@@ -105,14 +105,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
 def _rtg_normalised(tr, scale, gamma: float) -> np.ndarray:
     """Discounted return-to-go of the normalised rewards (what the bound is compared with)."""
     y = (tr.rewards.astype(np.float64) - scale.mean) / scale.std
-    out = np.empty_like(y)
-    acc, ep = 0.0, None
-    for i in range(len(y) - 1, -1, -1):
-        if tr.episode[i] != ep:
-            acc, ep = 0.0, tr.episode[i]
-        acc = y[i] + gamma * acc
-        out[i] = acc
-    return out
+    return dataclasses.replace(tr, rewards=y).returns_to_go(gamma)
 
 
 def evaluate_checkpoint(weights: Path, tr, scale, gamma: float) -> dict[str, Any]:

@@ -61,9 +61,11 @@ class VectorPotentialShapedReward(VectorWrapper):
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         obs, reward, term, trunc, info = self.env.step(actions)
         phi_obs = self.potential(obs)
+        done = term | trunc
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         # NOTE: phi of a terminal state is 0 (see the single-env wrapper).
         phi_next = np.where(term, 0.0, phi_obs)
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+        if same_step:
             # Finished rows already hold their reset obs; s' is in info["final_obs"].
             phi_next = np.where(trunc, 0.0, phi_next)
             rows = np.flatnonzero(trunc & ~term)
@@ -72,7 +74,7 @@ class VectorPotentialShapedReward(VectorWrapper):
         shaping = self.beta * (self.gamma * phi_next - self._phi)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             shaping = np.where(self._just_done, 0.0, shaping)  # this step only reset them
-            self._just_done = term | trunc
+            self._just_done = done
         # phi(s) of the next step. For rows that just reset this is phi(reset obs);
         # for a NEXT_STEP terminal row it is unused (its next step is a reset).
         self._phi = phi_obs
@@ -80,8 +82,6 @@ class VectorPotentialShapedReward(VectorWrapper):
         info["shaping_reward"] = shaping
         # phi of the returned observation, as the single-env wrapper reports it (for
         # SAME_STEP rows that finished, that is the reset observation).
-        done = term | trunc
-        same = self.autoreset_mode == AutoresetMode.SAME_STEP
-        info["potential"] = np.where(done, phi_obs, phi_next) if same else phi_next
+        info["potential"] = np.where(done, phi_obs, phi_next) if same_step else phi_next
         info["_original_reward"] = info["_shaping_reward"] = info["_potential"] = self._all
         return obs, reward + shaping, term, trunc, info
