@@ -1,14 +1,15 @@
 """Steps/s of raw, masked and masked+shaped Hopper-v5, single env and a vector env of 8.
 
-    python benchmarks/env_overhead.py [--steps 20000] [--repeats 5] [--out docs/performance.md]
+    python benchmarks/env_overhead.py [--steps 1000] [--rounds 40] [--out docs/performance.md]
 
 Time is the process's CPU time (``time.process_time``), with BLAS on one
 thread, so that other jobs on the machine inflate the figures less than
 wall-clock would. The shaped envs use a potential of the paper's size (twin V nets, 4 hidden
-layers of 128), random weights (speed does not depend on them). Trials of the
-variants are interleaved and the median is reported, to damp the noise of a
-shared 2-core machine. For reference it also times one torch forward per step,
-the implementation the numpy potential replaces.
+layers of 128), random weights (speed does not depend on them). Trials are short and
+interleaved, and each ratio is the median over rounds of a variant against its
+reference in the same round, to damp the drift of a shared 2-core machine. For
+reference it also times one torch forward per step, the implementation the numpy
+potential replaces.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import platform  # noqa: E402
 import statistics  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from datetime import date  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -77,8 +79,8 @@ class TorchPotential:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=20000, help="env steps per single-env trial")
-    p.add_argument("--repeats", type=int, default=5, help="interleaved trials per variant")
+    p.add_argument("--steps", type=int, default=1000, help="env steps per trial")
+    p.add_argument("--rounds", type=int, default=40, help="rounds of one trial per variant")
     p.add_argument("--out", type=Path, default=None, help="write a markdown report here")
     args = p.parse_args()
 
@@ -102,64 +104,88 @@ def main() -> None:
             ID, num_envs=8, vectorization_mode="sync", shaping="causal", checkpoint_dir=tmp
         ),
     }
+    # Many short trials, the variants of a round back to back in alternating order, and
+    # the median of the per-round ratios: on a shared VM the speed drifts over seconds,
+    # and pairing each variant with its reference in the same round cancels the drift
+    # that long trials run one after the other would put into the ratio.
     res_s: dict[str, list[float]] = {k: [] for k in single}
     res_v: dict[str, list[float]] = {k: [] for k in vector}
-    for _ in range(args.repeats):
-        for k, e in single.items():
+    for r in range(args.rounds):
+        order = 1 if r % 2 == 0 else -1
+        for k, e in list(single.items())[::order]:
             res_s[k].append(_time_single(e, single_actions))
-        for k, e in vector.items():
+        for k, e in list(vector.items())[::order]:
             res_v[k].append(_time_vector(e, vec_actions))
-    med_s = {k: statistics.median(v) for k, v in res_s.items()}
-    med_v = {k: statistics.median(v) for k, v in res_v.items()}
-    report = _report(med_s, med_v, args)
+    report = _report(_summary(res_s, "raw"), _summary(res_v, "masked"), args)
     print(report)
     if args.out:
         args.out.write_text(report)
 
 
-def _report(med_s: dict[str, float], med_v: dict[str, float], args) -> str:
-    raw, vmask = med_s["raw"], med_v["masked"]
-    us = {k: 1e6 / v for k, v in med_s.items()}
+@dataclass
+class Summary:
+    """Median steps/s of each variant and the quartiles of its per-round ratio to a reference."""
+
+    rate: dict[str, float]
+    ratio: dict[str, tuple[float, float, float]]  # (q1, median, q3)
+
+
+def _summary(res: dict[str, list[float]], ref: str) -> Summary:
+    rate = {k: statistics.median(v) for k, v in res.items()}
+    ratio = {}
+    for k, v in res.items():
+        q1, q2, q3 = statistics.quantiles([a / b for a, b in zip(v, res[ref], strict=True)], n=4)
+        ratio[k] = (q1, q2, q3)
+    return Summary(rate, ratio)
+
+
+def _report(single: Summary, vector: Summary, args) -> str:
+    def rows(summary: Summary, prefix: str, ref: str) -> list[str]:
+        return [
+            f"| {prefix}{k} | {v:,.0f} | {1e6 / v:.1f} | {summary.ratio[k][1]:.3f} "
+            f"[{summary.ratio[k][0]:.3f}, {summary.ratio[k][2]:.3f}] of {ref} |"
+            for k, v in summary.rate.items()
+        ]
+
     lines = [
-        "| variant | steps/s | us/step | ratio |",
+        "| variant | steps/s | us/step | ratio: median [quartiles] over rounds |",
         "|---|---:|---:|---:|",
-        *[
-            f"| single: {k} | {v:,.0f} | {us[k]:.1f} | {v / raw:.3f} of raw |"
-            for k, v in med_s.items()
-        ],
-        *[
-            f"| vector x8: {k} | {v:,.0f} | {1e6 / v:.1f} | {v / vmask:.3f} of vector masked |"
-            for k, v in med_v.items()
-        ],
+        *rows(single, "single: ", "raw"),
+        *rows(vector, "vector x8: ", "vector masked"),
     ]
     targets = [
-        ("masked >= 0.97 of raw (single)", med_s["masked"] / raw, 0.97),
-        ("shaped >= 0.85 of raw (single)", med_s["masked+shaped (numpy)"] / raw, 0.85),
+        ("masked >= 0.97 of raw (single)", single.ratio["masked"][1], 0.97),
+        ("shaped >= 0.85 of raw (single)", single.ratio["masked+shaped (numpy)"][1], 0.85),
         (
             "batched vector shaped >= 0.95 of vector masked",
-            med_v["masked+shaped (batched)"] / vmask,
+            vector.ratio["masked+shaped (batched)"][1],
             0.95,
         ),
     ]
     checks = [
         f"- {name}: {val:.3f} {'PASS' if val >= tgt else 'FAIL'}" for name, val, tgt in targets
     ]
+    us = {k: 1e6 / v for k, v in single.rate.items()}
     pot_us = us["masked+shaped (numpy)"] - us["masked"]
     torch_us = us["masked+shaped (torch, reference)"] - us["masked"]
+    vus = {k: 1e6 / v * 8 for k, v in vector.rate.items()}  # per vector step of 8
+    vpot_us = vus["masked+shaped (batched)"] - vus["masked"]
     cpu = platform.processor() or platform.machine()
     return "\n".join(
         [
             "## Env overhead (benchmarks/env_overhead.py)",
             "",
             "Command: `python benchmarks/env_overhead.py "
-            f"--steps {args.steps} --repeats {args.repeats}`  ",
+            f"--steps {args.steps} --rounds {args.rounds}`  ",
             f"Machine: {os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}, "
-            f"date {date.today().isoformat()}. "
-            f"Median of {args.repeats} interleaved trials, CPU time.",
+            f"date {date.today().isoformat()}. {args.rounds} rounds of {args.steps}-step "
+            "trials (vector: the same number of env steps), variants in alternating order "
+            "within a round; CPU time.",
             "",
             *lines,
             "",
-            f"Potential cost per step: numpy {pot_us:.1f} us, torch {torch_us:.1f} us.",
+            f"Potential cost per step: numpy {pot_us:.1f} us, torch {torch_us:.1f} us; "
+            f"batched shaping per vector step of 8: {vpot_us:.1f} us.",
             "",
             *checks,
             "",

@@ -44,6 +44,16 @@ BUDGETS = {
         "cql": ["--epochs", "10"],
         "trex": ["--epochs", "20"],
     },
+    # What one 3-hour session on 2 cores affords for 15 IDs at once (~10 CPU-min each):
+    # the mask2 fit's value bound had reached its plateau by epoch 8 of 40, so 12 epochs
+    # keep the bound; CQL gets one pass over the data (~300 gradient steps), a weak
+    # baseline: refit with --budget small or paper before relying on it.
+    "fast": {
+        "causal": ["--model-epochs", "6", "--value-epochs", "12", "--bf16-targets",
+                   "--tau", "0.05", "--target-update-every", "1"],
+        "cql": ["--epochs", "1"],
+        "trex": ["--epochs", "20"],
+    },
     "paper": {"causal": [], "cql": [], "trex": []},
 }
 

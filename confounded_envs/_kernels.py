@@ -1,10 +1,14 @@
-"""Compiled single-row forward of stacked ReLU MLP heads (the single-env hot path).
+"""Compiled forwards of stacked ReLU MLP heads (the potential's hot paths).
 
 One env step evaluates the potential on one observation. There numpy's cost is
 its per-call overhead (about 1 us a call, ~20 calls for twin 4x128 nets), not
-the arithmetic; a compiled loop does the same maths in one call. Batches go
-through numpy/BLAS instead (faster from a few rows on). Both paths are tested
-to agree. Without numba the numpy path is used for single rows too.
+the arithmetic; a compiled loop does the same maths in one call (``heads_row``).
+A small batch (a vector env's 8 rows) is still dominated by those calls, so
+``heads_batch`` runs the layers' matrix products through BLAS from inside one
+compiled call (numba's ``np.dot`` needs scipy's BLAS); on the benchmark's twin
+4x128 nets it took 20 us for 8 rows against 36 us for the numpy path.
+Both are tested to agree with the numpy path, which is used without numba
+(or, for batches, without scipy).
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency, but stay usable without it
     numba = None
 
-__all__ = ["HAVE_NUMBA", "heads_row"]
+__all__ = ["HAVE_NUMBA", "heads_batch", "heads_row"]
 
 HAVE_NUMBA = numba is not None
 
@@ -56,3 +60,49 @@ def _heads_row(x, w1, b1, ws, bs, wo, bo, use_min):  # pragma: no cover - compil
 
 
 heads_row = numba.njit(cache=True, fastmath=False)(_heads_row) if HAVE_NUMBA else None
+
+
+def _relu_bias(h, b, offset):  # pragma: no cover - compiled
+    """In place: ``h = relu(h + b[offset:offset + H])``, NaN kept (as np.maximum)."""
+    for r in range(h.shape[0]):
+        for j in range(h.shape[1]):
+            v = h[r, j] + b[offset + j]
+            h[r, j] = v if v > 0 else (v if v != v else 0.0)
+
+
+def _heads_batch(x, w1, b1, ws, bs, wo, bo, use_min, out):  # pragma: no cover - compiled
+    """x (B, D) float32 -> out (B,): the heads of ``_heads_row``, layer products via BLAS."""
+    k_heads, hdim = wo.shape
+    h1 = np.dot(x, w1)
+    for r in range(x.shape[0]):
+        out[r] = np.inf if use_min else 0.0
+    for k in range(k_heads):
+        h = np.ascontiguousarray(h1[:, k * hdim:(k + 1) * hdim])
+        _relu_bias_c(h, b1, k * hdim)
+        for layer in range(ws.shape[0]):
+            h = np.dot(h, ws[layer, k])
+            _relu_bias_c(h, bs[layer, k], 0)
+        for r in range(x.shape[0]):
+            s = bo[k]
+            for i in range(hdim):
+                s += h[r, i] * wo[k, i]
+            if use_min:  # NaN in, NaN out (as np.min on the numpy path)
+                out[r] = s if (s != s or s < out[r]) else out[r]
+            else:
+                out[r] += s / k_heads
+    return out
+
+
+def _has_scipy_blas() -> bool:
+    try:
+        import scipy.linalg.cython_blas  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+if HAVE_NUMBA and _has_scipy_blas():
+    _relu_bias_c = numba.njit(cache=True)(_relu_bias)
+    heads_batch = numba.njit(cache=True)(_heads_batch)
+else:
+    heads_batch = None

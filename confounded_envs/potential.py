@@ -87,7 +87,17 @@ class _StackedHeads:
         self.k, self.hdim, self.use_min = k, hdim, reduce == "min"
 
     def batch(self, x: np.ndarray) -> np.ndarray:
-        """``(B, D) -> (B,)`` through numpy/BLAS."""
+        """``(B, D) -> (B,)``: one compiled call when numba and scipy are there, else numpy."""
+        if _kernels.heads_batch is None:
+            return self.numpy_batch(x)
+        out = np.empty(len(x), np.float32)
+        return _kernels.heads_batch(
+            np.ascontiguousarray(x, dtype=np.float32),
+            self.w1, self.b1, self.ws, self.bs, self.wo, self.bo, self.use_min, out,
+        )
+
+    def numpy_batch(self, x: np.ndarray) -> np.ndarray:
+        """``(B, D) -> (B,)`` through numpy/BLAS, a call per layer (the reference path)."""
         h = x.astype(np.float32) @ self.w1
         h += self.b1
         np.maximum(h, 0.0, out=h)

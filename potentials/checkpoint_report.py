@@ -51,6 +51,33 @@ def rows(registry) -> list[str]:
     return out
 
 
+LEVELS = ("simple", "medium", "expert")
+
+
+def causal_summary(registry) -> list[str]:
+    """One line per causal checkpoint: bound share and mean potential per dataset level."""
+    out = [
+        "| env | potential >= return-to-go | mean potential: simple / medium / expert "
+        "| mean return-to-go: simple / medium / expert | expert above simple |",
+        "|---|---:|---|---|---|",
+    ]
+    for (env_id, method), entry in sorted(registry.checkpoints.items()):
+        if method != "causal":
+            continue
+        ev = json.loads(checkpoint_paths(entry.path)[1].read_text())["metrics"]["evaluation"]
+        level = {ds.split("/")[-1].split("-")[0]: m for ds, m in ev["per_dataset"].items()}
+        if not set(LEVELS) <= set(level):
+            continue
+        pot = [level[lv]["mean_potential"] for lv in LEVELS]
+        rtg = [level[lv]["mean_rtg"] for lv in LEVELS]
+        out.append(
+            f"| `{env_id}` | {100 * ev['share_potential_ge_rtg']:.1f}% | "
+            f"{' / '.join(f'{v:.1f}' for v in pot)} | {' / '.join(f'{v:.1f}' for v in rtg)} | "
+            f"{'yes' if pot[2] > pot[0] else 'no'} |"
+        )
+    return out
+
+
 def commands(registry) -> list[str]:
     out = []
     for (env_id, method), entry in sorted(registry.checkpoints.items()):
@@ -67,13 +94,28 @@ and regenerated from the checkpoints' own metadata by
 `python -m potentials.checkpoint_report --out docs/checkpoints.md`.
 
 **Budgets are smaller than the paper's** (its 50 + 200 causal epochs on 3M transitions
-are ~600k gradient steps; CQL ~1M steps). The small budget fits the causal bound for
-40 value epochs (~12k gradient steps on ~300k transitions) and, so that the bound
-converges in that many steps, moves its target networks at tau 0.05 every step instead
-of the paper's 0.005 every 3 steps (~600 target time constants against the paper's
-~1000; with the paper's rate the bound was still rising linearly after 40 epochs and
-lay above the return-to-go on only 60% of the states). The exact hyperparameters of
-each checkpoint are in its JSON (`hyperparameters`).
+are ~600k gradient steps; CQL ~1M steps); the `epochs` column and each checkpoint's
+JSON (`hyperparameters`) say which one made it:
+
+- `small` (`ConfoundedHopper-v5-mask2`, the headline setting): causal 10 + 40 epochs
+  (~12k value gradient steps on ~300k transitions), CQL 10 epochs, T-REX 20 epochs.
+- `fast` (the other 15 IDs, all fitted in one 3-hour session on 2 cores): causal
+  6 + 12 epochs, CQL **1 epoch** (~300 gradient steps: a weak baseline, refit with
+  `--budget small` or `paper` before relying on it), T-REX 20 epochs. The mask2 bound
+  had reached its plateau by value epoch 8 of 40, which is why 12 keep it.
+
+Both move the causal bound's target networks at tau 0.05 every step instead of the
+paper's 0.005 every 3 steps, so that the bound converges in that many steps (~600
+target time constants against the paper's ~1000; with the paper's rate the bound was
+still rising linearly after 40 epochs and lay above the return-to-go on only 60% of the
+states).
+
+**Ranking of levels.** An upper bound need not rank expert states above simple ones:
+Algorithm 1 credits the actions the behaviour policy did not take with the best reward
+`b`, weighted by how unlikely the taken action was, so states where the behaviour
+policy was unsure (the simple level's, typically) get a looser, higher bound. The
+causal table below says, per ID, whether the expert states' mean bound is above the
+simple ones'.
 
 Columns: potentials and returns-to-go are in normalised-reward units (rewards
 standardised with the data's mean and std, gamma 0.99). For the causal bound the share
@@ -91,7 +133,11 @@ def report(registry) -> str:
         "share overall | size | sha256 |",
         "|---|---|---:|---|---|---|---:|---:|---|",
     ]
-    body = head + rows(registry) + ["", "Commands:", ""] + commands(registry)
+    body = (
+        ["## Causal bounds", ""] + causal_summary(registry)
+        + ["", "## All checkpoints", ""] + head + rows(registry)
+        + ["", "Commands:", ""] + commands(registry)
+    )
     return PREAMBLE + "\n".join(body) + "\n"
 
 

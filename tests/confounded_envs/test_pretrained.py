@@ -61,9 +61,9 @@ def test_causal_potential_upper_bounds_the_data_return_to_go(env_id):
     share = float((phi >= rtg).mean())
     print(f"{env_id}: potential >= normalised return-to-go on {100 * share:.1f}% of states")
     assert share >= 0.9
-    # An upper bound from pooled levels should rank expert states above simple ones.
-    by_level = [phi[data["dataset_index"] == k].mean() for k in range(3)]
-    assert by_level[2] > by_level[0]
+    # No ranking of levels is asserted: the bound credits the road not taken with the
+    # best reward, so states where the behaviour policy was unsure (often the simple
+    # level's) can get a higher bound than expert states; docs/checkpoints.md reports it.
 
 
 def test_adroit_has_no_checkpoint_and_says_how_to_make_one():
@@ -71,3 +71,13 @@ def test_adroit_has_no_checkpoint_and_says_how_to_make_one():
         gym.make("ConfoundedAdroitHandRelocate-v1-mask36", shaping="cql")
     assert not [e for e, _ in ENTRIES if "Adroit" in e]
     assert confounded_envs.ENV_IDS  # registration ran
+
+
+def test_checkpoints_doc_is_regenerated_from_the_registry():
+    from potentials.checkpoint_report import report
+
+    doc = Path(__file__).parents[2] / "docs" / "checkpoints.md"
+    assert doc.read_text() == report(package_registry()), (
+        "docs/checkpoints.md is stale: run python -m potentials.checkpoint_report "
+        "--out docs/checkpoints.md"
+    )

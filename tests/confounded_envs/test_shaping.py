@@ -119,6 +119,26 @@ def test_single_row_kernel_and_numpy_fallback_agree(tmp_path, monkeypatch):
     np.testing.assert_allclose(compiled, MLPPotential(ckpt)(obs), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("reduce", ["min", "mean"])
+def test_batch_kernel_matches_numpy_path_and_keeps_nans(tmp_path, monkeypatch, reduce):
+    from confounded_envs import _kernels
+
+    if _kernels.heads_batch is None:
+        pytest.skip("numba or scipy missing: the numpy path is the only batch path")
+    w = write_tiny_checkpoint(tmp_path / "c", heads=2, hidden=(16, 16, 16))
+    ckpt = load_checkpoint(w)
+    ckpt.metadata.network["reduce"] = reduce
+    obs = np.random.default_rng(5).normal(size=(9, 10))
+    obs[4, 2] = np.nan
+    heads = MLPPotential(ckpt).heads
+    compiled, reference = heads.batch(obs), heads.numpy_batch(obs)
+    assert np.isnan(compiled[4]) and np.isnan(reference[4])
+    ok = ~np.isnan(reference)
+    np.testing.assert_allclose(compiled[ok], reference[ok], rtol=1e-5, atol=1e-6)
+    monkeypatch.setattr(_kernels, "heads_batch", None)
+    np.testing.assert_array_equal(heads.batch(obs[ok]), reference[ok])
+
+
 def test_actor_critic_potential_is_deterministic(tmp_path):
     w = write_tiny_checkpoint(tmp_path / "q", actor_dim=3, method="cql")
     pot = MLPPotential(load_checkpoint(w))
