@@ -58,20 +58,30 @@ BUDGETS = {
 }
 
 
-def datasets_for(env_id: str) -> list[str]:
+# Per-task changes, whatever the budget. Ant's 104 visible dims make CQL's actor and twin
+# Q nets at width 256 a 1.15 MB checkpoint; width 224 keeps it under the 1 MB that a
+# packaged checkpoint may take (recorded in its hyperparameters like any other).
+TASK_ARGS = {("Ant-v5", "cql"): ["--hidden", "224"]}
+
+
+def base_of(env_id: str) -> str:
     import gymnasium as gym
 
     import confounded_envs  # noqa: F401
 
-    base = gym.spec(env_id).kwargs["base_id"]
-    name = package_registry().tasks[base].name
+    return gym.spec(env_id).kwargs["base_id"]
+
+
+def datasets_for(env_id: str) -> list[str]:
+    name = package_registry().tasks[base_of(env_id)].name
     return [f"confounded/{name}/{lv}-v0" for lv in ("simple", "medium", "expert")]
 
 
 def fit_one(env_id: str, method: str, budget: str, threads: int) -> None:
     ds = [a for d in datasets_for(env_id) for a in ("--dataset", d)]
     argv = ["--env", env_id, "--method", method, *ds, "--out", str(OUT.relative_to(ROOT)),
-            "--threads", str(threads), *BUDGETS[budget][method]]
+            "--threads", str(threads), *BUDGETS[budget][method],
+            *TASK_ARGS.get((base_of(env_id), method), [])]
     print("python -m potentials.fit " + " ".join(argv), flush=True)
     fit.main(argv)
 

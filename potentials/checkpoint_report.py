@@ -58,13 +58,15 @@ def causal_summary(registry) -> list[str]:
     """One line per causal checkpoint: bound share and mean potential per dataset level."""
     out = [
         "| env | potential >= return-to-go | mean potential: simple / medium / expert "
-        "| mean return-to-go: simple / medium / expert | expert above simple |",
-        "|---|---:|---|---|---|",
+        "| mean return-to-go: simple / medium / expert | ceiling b / (1 - gamma) "
+        "| expert above simple |",
+        "|---|---:|---|---|---:|---|",
     ]
     for (env_id, method), entry in sorted(registry.checkpoints.items()):
         if method != "causal":
             continue
-        ev = json.loads(checkpoint_paths(entry.path)[1].read_text())["metrics"]["evaluation"]
+        meta = json.loads(checkpoint_paths(entry.path)[1].read_text())
+        ev, clip = meta["metrics"]["evaluation"], meta["network"].get("clip", [None, float("nan")])
         level = {ds.split("/")[-1].split("-")[0]: m for ds, m in ev["per_dataset"].items()}
         if not set(LEVELS) <= set(level):
             continue
@@ -73,7 +75,7 @@ def causal_summary(registry) -> list[str]:
         out.append(
             f"| `{env_id}` | {100 * ev['share_potential_ge_rtg']:.1f}% | "
             f"{' / '.join(f'{v:.1f}' for v in pot)} | {' / '.join(f'{v:.1f}' for v in rtg)} | "
-            f"{'yes' if pot[2] > pot[0] else 'no'} |"
+            f"{clip[1]:.1f} | {'yes' if pot[2] > pot[0] else 'no'} |"
         )
     return out
 
@@ -112,10 +114,14 @@ states).
 
 **Ranking of levels.** An upper bound need not rank expert states above simple ones:
 Algorithm 1 credits the actions the behaviour policy did not take with the best reward
-`b`, weighted by how unlikely the taken action was, so states where the behaviour
-policy was unsure (the simple level's, typically) get a looser, higher bound. The
+`b`, weighted by how little likelier the taken action was than the alternatives it
+draws from the behaviour policy, so states where that policy was unsure (the simple
+level's, typically) get a looser, higher bound. The
 causal table below says, per ID, whether the expert states' mean bound is above the
-simple ones'.
+simple ones', and gives the ceiling `b / (1 - gamma)` (the bound of a state where the
+behaviour policy's action had no weight; the potential is clipped to it): a bound
+near its ceiling on every level (HalfCheetah's here) carries little information
+beyond it: there the taken actions are not much likelier than the alternatives.
 
 Columns: potentials and returns-to-go are in normalised-reward units (rewards
 standardised with the data's mean and std, gamma 0.99). For the causal bound the share

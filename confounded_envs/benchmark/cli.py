@@ -88,6 +88,12 @@ def _add_summarize(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-ci", action="store_true", help="point estimates only (no rliable)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="only evaluations at or before this step (the tables of a smaller budget)",
+    )
+    p.add_argument(
         "--ref-scores",
         default=None,
         help="JSON: env ID or base task -> {min, max}, for D4RL-normalised scores",
@@ -182,6 +188,7 @@ def _cmd_summarize(args: argparse.Namespace) -> int:
         reps=args.reps,
         confidence=args.confidence,
         ref_scores=refs,
+        max_steps=args.max_steps,
     )
     summary = summarize(args.run_dirs, args.out, opts, plots=not args.no_plots)
     print(summary.markdown)

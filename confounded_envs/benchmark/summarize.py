@@ -76,6 +76,9 @@ class SummaryOptions:
     confidence: float = 0.95
     seed: int = 0
     ref_scores: dict[str, tuple[float, float]] = field(default_factory=dict)
+    # Only evaluations at or before this step count: the tables of a given budget,
+    # reproducible from runs that have since gone further.
+    max_steps: int | None = None
 
 
 @dataclass
@@ -355,9 +358,10 @@ def to_markdown(per_env: pd.DataFrame, agg: pd.DataFrame, opts: SummaryOptions) 
     pm = lambda m, s: f"{_num(m)} ± {_num(s, m)}"  # noqa: E731
     steps = lambda m, s: f"{m:,.0f} ± {s:,.0f}"  # noqa: E731
     w, pct = opts.window, int(round(opts.confidence * 100))
+    upto = f" Evaluations up to step {opts.max_steps:,}." if opts.max_steps else ""
     parts = [
         f"## Best evaluation return\n\nRolling mean over {w} evaluations, then max; "
-        "mean ± std over seeds.\n\n" + _env_md(per_env, "best", pm),
+        f"mean ± std over seeds.{upto}\n\n" + _env_md(per_env, "best", pm),
         "## Final evaluation return\n\n" + _env_md(per_env, "final", pm),
         "## Steps to the best evaluation\n\n" + _env_md(per_env, "steps_to_best", steps),
     ]
@@ -396,6 +400,10 @@ def summarize(
     out = Path(out or roots[0])
     out.mkdir(parents=True, exist_ok=True)
     evals = load_evals(roots)
+    if opts.max_steps is not None:
+        evals = evals[evals["timesteps"] <= opts.max_steps].reset_index(drop=True)
+        if evals.empty:
+            raise ValueError(f"no evaluation at or before --max-steps {opts.max_steps}")
     stats = normalise(seed_stats(evals, opts.window), opts.baseline, opts.ref_scores)
     score_cols = [
         c for c in ("best", "final", "steps_to_best", "d4rl_best", "d4rl_final") if c in stats

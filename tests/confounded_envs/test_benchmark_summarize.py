@@ -93,6 +93,17 @@ def test_best_is_the_max_of_the_rolling_mean_and_final_the_last_eval(tmp_path):
     assert seed_stats(load_evals(tmp_path), window=10).iloc[0]["best"] == pytest.approx(50 / 6)
 
 
+def test_max_steps_scores_the_runs_as_they_were_at_that_budget(tmp_path):
+    _write(tmp_path, HOP, "none", 0, [0.0, 10.0, 0.0, 10.0, 30.0, 0.0])
+    s = summarize(tmp_path, opts=SummaryOptions(window=2, ci=False, max_steps=400), plots=False)
+    # Steps 100-400 only: rolling means 5, 5, 5 -> best 5 (first reached at 200), final 10.
+    st = s.per_seed.iloc[0]
+    assert (st["best"], st["final"], st["steps_to_best"]) == (5.0, 10.0, 200)
+    assert "up to step 400" in s.markdown
+    with pytest.raises(ValueError, match="--max-steps 50"):
+        summarize(tmp_path, opts=SummaryOptions(ci=False, max_steps=50), plots=False)
+
+
 def test_d4rl_scores_and_reference_files(tree, tmp_path_factory):
     ref = tmp_path_factory.mktemp("ref") / "ref.json"
     ref.write_text(

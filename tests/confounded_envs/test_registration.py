@@ -127,3 +127,6 @@ def test_readme_table_lists_every_registered_id_with_its_description():
             row = next((line for line in readme.splitlines() if f"`{env_id}`" in line), None)
             assert row is not None, f"{env_id} missing from README's table"
             assert description in row and f"| {task.obs_dim - len(mask)} |" in row
+            methods = sorted(m for e, m in package_registry().checkpoints if e == env_id)
+            listed = row.rstrip(" |").rsplit("|", 1)[1].strip()
+            assert listed == (", ".join(methods) if methods else "none (no D4RL data offline)")
