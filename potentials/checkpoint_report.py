@@ -120,7 +120,7 @@ level's, typically) get a looser, higher bound. The
 causal table below says, per ID, whether the expert states' mean bound is above the
 simple ones', and gives the ceiling `b / (1 - gamma)` (the bound of a state where the
 behaviour policy's action had no weight; the potential is clipped to it): a bound
-near its ceiling on every level (HalfCheetah's here) carries little information
+near its ceiling on every level (HalfCheetah's and Ant's here) carries little information
 beyond it: there the taken actions are not much likelier than the alternatives.
 
 Columns: potentials and returns-to-go are in normalised-reward units (rewards
