@@ -72,6 +72,10 @@ checkpoints:
       metadata_sha256: f3f773d907b849b494262d97ce7c54ae54d629e25e098cfba35d352d421a413e
       path: checkpoints/ConfoundedAnt-v5-mask13/causal.safetensors
       sha256: d84b9b9f4cf0a29e3066c4e35527bea6fc06b6217009bdeba9f8003b8cf16fc1
+    cql:
+      metadata_sha256: 1d87189f949b727dd07ff2e55cdecf55ba2ff28eab994a0124fee7f21a12d000
+      path: checkpoints/ConfoundedAnt-v5-mask13/cql.safetensors
+      sha256: 28555c393be1a26cb3ba0e4c9fb6e9f2c8b0ba771a4b651d8f544b963b9f83d7
     trex:
       metadata_sha256: 4f73b71b0d9b97af76f787b5a062dd5994317fe0facf1bc4031175a33236d87a
       path: checkpoints/ConfoundedAnt-v5-mask13/trex.safetensors
@@ -81,6 +85,10 @@ checkpoints:
       metadata_sha256: 74d7bf4533a4264ad43a6957058d261e595ad592122263f678d926a9a997504e
       path: checkpoints/ConfoundedAnt-v5-mask16/causal.safetensors
       sha256: 3455dda219256d4f87434214a9e3c9896da5c87ada66944d9422f3a0b92752fb
+    cql:
+      metadata_sha256: 79afc948e8862d0086464e080011f29f7098c12a6a6479589ceef7c21fee1a49
+      path: checkpoints/ConfoundedAnt-v5-mask16/cql.safetensors
+      sha256: 0390466e761598d460c82a247f594bc1b7c350ccfc877abdce76744db7dad30d
     trex:
       metadata_sha256: af180c7ad64a0e90fb67208c0fde207a645041bfcc747fef779de22de7842454
       path: checkpoints/ConfoundedAnt-v5-mask16/trex.safetensors
@@ -233,6 +241,10 @@ checkpoints:
       metadata_sha256: 37c0cc47cc4261a6b74108964669566409696430893166df7a6475b17f8061cc
       path: checkpoints/ConfoundedWalker2d-v5-mask10/causal.safetensors
       sha256: 6e2aa5018aaf8154e7fbcd35a06a0938336b73fb5b888637458612034c79ec93
+    cql:
+      metadata_sha256: f194797f00eaa8b2162e9ecf8d9f804951e14eb69bc25198c396b8da60d63781
+      path: checkpoints/ConfoundedWalker2d-v5-mask10/cql.safetensors
+      sha256: 72e857f4816c558d9449e53486955368beecb150a00c50612e11c6165b86b941
     trex:
       metadata_sha256: 26d80e602c3e12756b641ffae873cb937504cf18a42375d9e12916e142f593bd
       path: checkpoints/ConfoundedWalker2d-v5-mask10/trex.safetensors

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import MISSING, asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -124,6 +125,11 @@ def save_checkpoint(
     weights.parent.mkdir(parents=True, exist_ok=True)
     arrays = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
     save_file(arrays, str(weights))
+    # safetensors creates the file owner-only (0600); give it the mode any other file
+    # gets here, or an installed package's checkpoints are unreadable to other users.
+    umask = os.umask(0)
+    os.umask(umask)
+    weights.chmod(0o666 & ~umask)
     metadata.weights_sha256 = sha256_file(weights)
     meta.write_text(json.dumps(asdict(metadata), indent=2, sort_keys=True) + "\n")
     return weights, meta

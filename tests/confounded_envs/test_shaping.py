@@ -279,6 +279,12 @@ def test_checkpoint_metadata_is_json_with_all_fields(tiny_checkpoint_dir):
         assert key in meta
 
 
+def test_saved_weights_get_the_same_mode_as_any_new_file(tmp_path):
+    # safetensors alone writes 0600, which an installed package's other users cannot read
+    w = write_tiny_checkpoint(tmp_path / "c")
+    assert w.stat().st_mode & 0o777 == w.with_suffix(".json").stat().st_mode & 0o777
+
+
 def test_sb3_sac_learns_on_shaped_env(tiny_checkpoint_dir):
     from stable_baselines3 import SAC
 
