@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-import confounded_envs  # noqa: F401
+import confounded_envs
 from potentials.fit import main, parse_args
 
 ID = "ConfoundedHopper-v5-mask2"
@@ -54,7 +54,7 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
 
 def test_register_without_value_feeds_plain_gym_make(tiny_levels, tmp_path):
     out = tmp_path / "ckpt"
-    env_id = "ConfoundedHopper-v5-mask1"  # no packaged potential
+    env_id = confounded_envs.register_confounded("Hopper-v5", mask=[4])  # nothing packaged
     with pytest.raises(ValueError, match="python -m potentials.fit"):
         gym.make(env_id, shaping="trex")
     main(_cmd("trex", tiny_levels, out, "--register", env=env_id))
