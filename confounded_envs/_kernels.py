@@ -67,7 +67,7 @@ def _relu_bias(h, b, offset):  # pragma: no cover - compiled
     for r in range(h.shape[0]):
         for j in range(h.shape[1]):
             v = h[r, j] + b[offset + j]
-            h[r, j] = v if v > 0 else (v if v != v else 0.0)
+            h[r, j] = 0.0 if v <= 0 else v  # NaN stays NaN, as in _heads_row
 
 
 def _heads_batch(x, w1, b1, ws, bs, wo, bo, use_min, out):  # pragma: no cover - compiled

@@ -28,11 +28,14 @@ def _fmt_losses(final: dict) -> str:
     return "; ".join(parts)
 
 
+def _metadata(entry) -> dict:
+    return json.loads(checkpoint_paths(entry.path)[1].read_text())
+
+
 def rows(registry) -> list[str]:
     out = []
     for (env_id, method), entry in sorted(registry.checkpoints.items()):
-        _, meta_path = checkpoint_paths(entry.path)
-        meta = json.loads(meta_path.read_text())
+        meta = _metadata(entry)
         hp, metrics = meta["hyperparameters"], meta.get("metrics", {})
         ev = metrics.get("evaluation", {})
         epochs = " + ".join(str(hp[k]) for k in EPOCH_KEYS if k in hp)
@@ -65,8 +68,8 @@ def causal_summary(registry) -> list[str]:
     for (env_id, method), entry in sorted(registry.checkpoints.items()):
         if method != "causal":
             continue
-        meta = json.loads(checkpoint_paths(entry.path)[1].read_text())
-        ev, clip = meta["metrics"]["evaluation"], meta["network"].get("clip", [None, float("nan")])
+        meta = _metadata(entry)
+        ev, clip = meta["metrics"]["evaluation"], meta["network"].get("clip", [float("nan")] * 2)
         level = {ds.split("/")[-1].split("-")[0]: m for ds, m in ev["per_dataset"].items()}
         if not set(LEVELS) <= set(level):
             continue
@@ -83,7 +86,7 @@ def causal_summary(registry) -> list[str]:
 def commands(registry) -> list[str]:
     out = []
     for (env_id, method), entry in sorted(registry.checkpoints.items()):
-        meta = json.loads(checkpoint_paths(entry.path)[1].read_text())
+        meta = _metadata(entry)
         out.append(f"- `{env_id}` {method}: `{meta.get('metrics', {}).get('command')}`")
     return out
 
