@@ -73,6 +73,19 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     )
 
 
+def _steps(value: str) -> tuple[int, ...]:
+    """``"30000,50000"`` -> ``(30000, 50000)``, for argparse."""
+    try:
+        steps = tuple(int(v) for v in parse_list(value))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{value!r}: give whole step counts, comma-separated, e.g. 50000,100000"
+        ) from None
+    if any(s <= 0 for s in steps):
+        raise argparse.ArgumentTypeError(f"{value!r}: step counts must be positive")
+    return steps
+
+
 def _add_summarize(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "summarize",
@@ -92,6 +105,14 @@ def _add_summarize(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=None,
         help="only evaluations at or before this step (the tables of a smaller budget)",
+    )
+    p.add_argument(
+        "--budgets",
+        type=_steps,
+        default=(),
+        metavar="STEPS[,STEPS...]",
+        help="comma-separated steps: also score the runs as they were at each "
+        "(a 'Budget trend' table and budgets.csv)",
     )
     p.add_argument(
         "--ref-scores",
@@ -189,6 +210,7 @@ def _cmd_summarize(args: argparse.Namespace) -> int:
         confidence=args.confidence,
         ref_scores=refs,
         max_steps=args.max_steps,
+        budgets=args.budgets,
     )
     summary = summarize(args.run_dirs, args.out, opts, plots=not args.no_plots)
     print(summary.markdown)

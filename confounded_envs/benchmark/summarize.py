@@ -79,6 +79,9 @@ class SummaryOptions:
     # Only evaluations at or before this step count: the tables of a given budget,
     # reproducible from runs that have since gone further.
     max_steps: int | None = None
+    # Also score the runs as they were at each of these steps: how a comparison moves
+    # with the training budget (the "Budget trend" tables, budgets.csv).
+    budgets: tuple[int, ...] = ()
 
 
 @dataclass
@@ -266,6 +269,79 @@ def aggregate(scores: pd.DataFrame, opts: SummaryOptions) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def budget_trend(evals: pd.DataFrame, opts: SummaryOptions) -> pd.DataFrame:
+    """Best return per (budget, env, method), and its normalised mean with CI per
+    (budget, method): the runs scored as :func:`summarize` with ``max_steps=budget``
+    would score them, for each of ``opts.budgets``.
+
+    Columns: budget, env, method, n_seeds, best_mean, best_std, and (repeated on the
+    rows of a method) norm_mean, norm_lo, norm_hi over envs and seeds.
+    """
+    rows = []
+    for budget in sorted(set(opts.budgets)):
+        sub = evals[evals["timesteps"] <= budget]
+        if sub.empty:
+            continue
+        stats = normalise(seed_stats(sub, opts.window), opts.baseline)
+        agg = aggregate(stats[["env", "method", "seed", "norm_best"]], opts)
+        agg = agg.set_index("method") if not agg.empty else agg
+        for _, r in env_table(stats, ["best"]).iterrows():
+            a = agg.loc[r["method"]] if r["method"] in agg.index else None
+            rows.append(
+                {
+                    "budget": budget,
+                    "env": r["env"],
+                    "method": r["method"],
+                    "n_seeds": int(r["n_seeds"]),
+                    "best_mean": r["best_mean"],
+                    "best_std": r["best_std"],
+                    **{
+                        f"norm_{k}": (a[name] if a is not None else np.nan)
+                        for k, name in (("mean", "mean"), ("lo", "mean_lo"), ("hi", "mean_hi"))
+                    },
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def _budget_md(trend: pd.DataFrame, opts: SummaryOptions) -> str:
+    methods = order_methods(trend["method"].unique())
+    names = [DISPLAY.get(m, m) for m in methods]
+    parts = []
+    for env, g in trend.groupby("env", sort=True):
+        by = g.set_index(["budget", "method"])
+        rows = [
+            [f"{b:,}"]
+            + [
+                f"{_num(by.at[(b, m), 'best_mean'])} ± "
+                f"{_num(by.at[(b, m), 'best_std'], by.at[(b, m), 'best_mean'])}"
+                if (b, m) in by.index
+                else "-"
+                for m in methods
+            ]
+            for b in sorted(g["budget"].unique())
+        ]
+        parts.append(f"Best return, {env}:\n\n" + _md_table(["Steps"] + names, rows))
+    norm = trend.drop_duplicates(["budget", "method"]).set_index(["budget", "method"])
+    rows = []
+    for b in sorted(trend["budget"].unique()):
+        cells = [f"{b:,}"]
+        for m in methods:
+            r = norm.loc[(b, m)] if (b, m) in norm.index else None
+            cell = "-" if r is None or not np.isfinite(r["norm_mean"]) else f"{r['norm_mean']:.2f}"
+            if cell != "-" and opts.ci and np.isfinite(r["norm_lo"]):
+                cell += f" [{r['norm_lo']:.2f}, {r['norm_hi']:.2f}]"
+            cells.append(cell)
+        rows.append(cells)
+    parts.append(
+        f"Best return normalised by the {opts.baseline!r} baseline, mean over envs and "
+        "seeds:\n\n" + _md_table(["Steps"] + names, rows)
+    )
+    return "## Budget trend\n\nThe runs scored as they were at each budget " + (
+        "(evaluations up to that step).\n\n" + "\n\n".join(parts)
+    )
+
+
 # -- reference scores --------------------------------------------------------------------
 def load_ref_scores(path: str | Path) -> dict[str, tuple[float, float]]:
     """``{"Hopper-v5": {"min": -20, "max": 3234}, ...}`` (keys: env IDs or base tasks;
@@ -412,10 +488,16 @@ def summarize(
     agg = aggregate(stats, opts)
     md = to_markdown(per_env, agg, opts)
     files = [out / "summary.md", out / "per_seed.csv", out / "per_env.csv", out / "aggregates.csv"]
-    files[0].write_text(md)
     stats.to_csv(files[1], index=False, quoting=csv.QUOTE_MINIMAL)
     per_env.to_csv(files[2], index=False)
     agg.to_csv(files[3], index=False)
+    if opts.budgets:
+        trend = budget_trend(evals, opts)
+        if not trend.empty:
+            md += "\n" + _budget_md(trend, opts) + "\n"
+            files.append(out / "budgets.csv")
+            trend.to_csv(files[-1], index=False)
+    files[0].write_text(md)
     if plots:
         from confounded_envs.benchmark.plots import plot_aggregates, plot_learning_curves
 

@@ -104,6 +104,31 @@ def test_max_steps_scores_the_runs_as_they_were_at_that_budget(tmp_path):
         summarize(tmp_path, opts=SummaryOptions(ci=False, max_steps=50), plots=False)
 
 
+def test_budget_trend_scores_the_runs_at_each_budget(tmp_path):
+    for seed in range(2):
+        _write(tmp_path, HOP, "none", seed, [100.0, 200.0, 300.0, 400.0])
+        _write(tmp_path, HOP, "causal", seed, [200.0 * (seed + 1)] * 4)
+    opts = SummaryOptions(window=1, ci=False, budgets=(400, 200, 50))
+    s = summarize(tmp_path, opts=opts, plots=False)
+    trend = pd.read_csv(tmp_path / "budgets.csv").set_index(["budget", "method"])
+    # Budget 200: baseline best 200; causal 200 and 400 -> normalised 1 and 2, mean 1.5.
+    assert trend.at[(200, "none"), "best_mean"] == 200.0
+    assert trend.at[(200, "causal"), "best_std"] == pytest.approx(100.0)
+    assert trend.at[(200, "causal"), "norm_mean"] == pytest.approx(1.5)
+    # Budget 400: baseline best 400 -> causal 0.5 and 1, mean 0.75.
+    assert trend.at[(400, "causal"), "norm_mean"] == pytest.approx(0.75)
+    assert trend.at[(400, "none"), "norm_mean"] == pytest.approx(1.0)
+    assert 50 not in trend.index.get_level_values("budget")  # no evaluation by then
+    assert "## Budget trend" in s.markdown and "| 400 | 400 ± 0 | 300 ± 100 |" in s.markdown
+    assert "| 200 | 1.00 | 1.50 |" in s.markdown
+
+
+def test_cli_rejects_bad_budgets(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["summarize", str(tmp_path), "--budgets", "30k"])
+    assert "whole step counts" in capsys.readouterr().err
+
+
 def test_d4rl_scores_and_reference_files(tree, tmp_path_factory):
     ref = tmp_path_factory.mktemp("ref") / "ref.json"
     ref.write_text(
@@ -162,11 +187,13 @@ def test_confidence_intervals_need_rliable(tree, monkeypatch):
 
 def test_cli_writes_tables_and_plots_and_includes_other_algorithms(tree, capsys):
     _write(tree, HOP, "my_algo", 0, [50.0, 150.0])  # brought by a user via ResultWriter
-    assert main(["summarize", str(tree), "--reps", "200"]) == 0
+    assert main(["summarize", str(tree), "--reps", "200", "--budgets", "200,300"]) == 0
     out = capsys.readouterr().out
     assert "250 ± 112" in out and "my_algo" in out and "Causal PBRS" in out
+    assert "## Budget trend" in out
     for name in (
         "summary.md",
+        "budgets.csv",
         "per_seed.csv",
         "per_env.csv",
         "aggregates.csv",
