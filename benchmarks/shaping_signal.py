@@ -34,6 +34,7 @@ from scipy.stats import spearmanr
 from confounded_envs.benchmark.envs import make_env
 from confounded_envs.benchmark.runner import find_snapshot
 from confounded_envs.benchmark.sac import SplitLRSAC
+from confounded_envs.benchmark.summarize import _md_table
 
 SEED_BASE = 10**8  # far from the protocol's training and evaluation seeds
 
@@ -130,10 +131,7 @@ def main(argv: list[str] | None = None) -> None:
     if not rows:
         raise SystemExit(f"no run with a snapshot under {args.run_root / args.env}")
 
-    table = "\n".join(
-        ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
-        + ["| " + " | ".join(r) + " |" for r in rows]
-    )
+    table = _md_table(HEADER, rows)
     if args.out is not None:
         stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
         cmd = (

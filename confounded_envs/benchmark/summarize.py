@@ -313,8 +313,7 @@ def _budget_md(trend: pd.DataFrame, opts: SummaryOptions) -> str:
         rows = [
             [f"{b:,}"]
             + [
-                f"{_num(by.at[(b, m), 'best_mean'])} ± "
-                f"{_num(by.at[(b, m), 'best_std'], by.at[(b, m), 'best_mean'])}"
+                _pm(by.at[(b, m), "best_mean"], by.at[(b, m), "best_std"])
                 if (b, m) in by.index
                 else "-"
                 for m in methods
@@ -328,10 +327,10 @@ def _budget_md(trend: pd.DataFrame, opts: SummaryOptions) -> str:
         cells = [f"{b:,}"]
         for m in methods:
             r = norm.loc[(b, m)] if (b, m) in norm.index else None
-            cell = "-" if r is None or not np.isfinite(r["norm_mean"]) else f"{r['norm_mean']:.2f}"
-            if cell != "-" and opts.ci and np.isfinite(r["norm_lo"]):
-                cell += f" [{r['norm_lo']:.2f}, {r['norm_hi']:.2f}]"
-            cells.append(cell)
+            if r is None or not np.isfinite(r["norm_mean"]):
+                cells.append("-")
+            else:
+                cells.append(_ci_cell(r["norm_mean"], r["norm_lo"], r["norm_hi"], opts.ci))
         rows.append(cells)
     parts.append(
         f"Best return normalised by the {opts.baseline!r} baseline, mean over envs and "
@@ -392,6 +391,16 @@ def _num(x: float, ref: float | None = None) -> str:
     return f"{x:.0f}" if mag >= 100 else f"{x:.1f}" if mag >= 10 else f"{x:.2f}"
 
 
+def _pm(mean: float, std: float) -> str:
+    return f"{_num(mean)} ± {_num(std, mean)}"
+
+
+def _ci_cell(value: float, lo: float, hi: float, ci: bool) -> str:
+    """``1.23 [1.01, 1.40]`` (the interval only with ``ci`` and a finite bound)."""
+    cell = f"{value:.2f}"
+    return cell + f" [{lo:.2f}, {hi:.2f}]" if ci and np.isfinite(lo) else cell
+
+
 def _md_table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
@@ -422,23 +431,19 @@ def _agg_md(agg: pd.DataFrame, kind: str, ci: bool) -> str:
     for name in METRICS:
         cells = [{"mean": "Mean", "median": "Median", "iqm": "IQM"}[name]]
         for _, r in sub.iterrows():
-            cell = f"{r[name]:.2f}"
-            if ci and np.isfinite(r[f"{name}_lo"]):
-                cell += f" [{r[f'{name}_lo']:.2f}, {r[f'{name}_hi']:.2f}]"
-            cells.append(cell)
+            cells.append(_ci_cell(r[name], r[f"{name}_lo"], r[f"{name}_hi"], ci))
         rows.append(cells)
     return _md_table(["Normalised"] + [DISPLAY.get(m, m) for m in methods], rows)
 
 
 def to_markdown(per_env: pd.DataFrame, agg: pd.DataFrame, opts: SummaryOptions) -> str:
-    pm = lambda m, s: f"{_num(m)} ± {_num(s, m)}"  # noqa: E731
     steps = lambda m, s: f"{m:,.0f} ± {s:,.0f}"  # noqa: E731
     w, pct = opts.window, int(round(opts.confidence * 100))
     upto = f" Evaluations up to step {opts.max_steps:,}." if opts.max_steps else ""
     parts = [
         f"## Best evaluation return\n\nRolling mean over {w} evaluations, then max; "
-        f"mean ± std over seeds.{upto}\n\n" + _env_md(per_env, "best", pm),
-        "## Final evaluation return\n\n" + _env_md(per_env, "final", pm),
+        f"mean ± std over seeds.{upto}\n\n" + _env_md(per_env, "best", _pm),
+        "## Final evaluation return\n\n" + _env_md(per_env, "final", _pm),
         "## Steps to the best evaluation\n\n" + _env_md(per_env, "steps_to_best", steps),
     ]
     titles = {
@@ -449,7 +454,7 @@ def to_markdown(per_env: pd.DataFrame, agg: pd.DataFrame, opts: SummaryOptions) 
     }
     if "d4rl_best_mean" in per_env:
         parts.append(
-            "## D4RL-normalised best return per env\n\n" + _env_md(per_env, "d4rl_best", pm)
+            "## D4RL-normalised best return per env\n\n" + _env_md(per_env, "d4rl_best", _pm)
         )
     ci_note = f" with {pct}% stratified-bootstrap CIs ({opts.reps} reps)" if opts.ci else ""
     for kind in agg["score"].unique() if not agg.empty else []:
