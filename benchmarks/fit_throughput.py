@@ -134,8 +134,11 @@ def _bf16_fit_agreement(cfg, prep, t, tmp, policy, model, epochs: int = 3) -> di
             out[name] = v(t["s"][:8192]).min(0).values
     diff = (out["bf16"] - out["fp32"]).abs()
     corr = torch.corrcoef(torch.stack([out["bf16"], out["fp32"]]))[0, 1]
-    return {"fit_mean_abs_diff": float(diff.mean()), "fit_value_std": float(out["fp32"].std()),
-            "fit_corr": float(corr)}
+    return {
+        "fit_mean_abs_diff": float(diff.mean()),
+        "fit_value_std": float(out["fp32"].std()),
+        "fit_corr": float(corr),
+    }
 
 
 def _report(res: dict[str, float], err: dict[str, float], args, cfg: CausalConfig) -> str:
@@ -176,12 +179,11 @@ def _report(res: dict[str, float], err: dict[str, float], args, cfg: CausalConfi
             f"{res['phase 2 precomputed, bf16 targets'] / ref:.1f}x (bf16 targets).",
             f"bf16 target error on one batch: max {err['max_abs']:.3g}, mean {err['mean_abs']:.3g} "
             f"(target std {err['target_std']:.3g}). After {3} epochs of phase 2 from the same "
-        f"start, bf16 vs fp32 values: mean |diff| {err['fit_mean_abs_diff']:.3g} "
-        f"(value std {err['fit_value_std']:.3g}), correlation {err['fit_corr']:.4f}.",
+            f"start, bf16 vs fp32 values: mean |diff| {err['fit_mean_abs_diff']:.3g} "
+            f"(value std {err['fit_value_std']:.3g}), correlation {err['fit_corr']:.4f}.",
             "",
             f"Full fit of 1M transitions ({paper.model_epochs} + {paper.value_epochs} epochs), "
-            "hours: "
-            + ", ".join(f"{k.split('phase 2 ')[1]}: {h:.1f}" for k, h in full.items()),
+            "hours: " + ", ".join(f"{k.split('phase 2 ')[1]}: {h:.1f}" for k, h in full.items()),
             "",
         ]
     )

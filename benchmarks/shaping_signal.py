@@ -101,9 +101,16 @@ def row(method: str, seed: int, step: int, tr: Trace) -> list[str]:
 
 
 HEADER = [
-    "trained with", "seed", "snapshot step", "mean return", "mean length",
-    "phi mean +- std", "phi range", "Spearman(phi, RTG)",
-    "std(shaping)/std(reward), non-terminal steps", "mean shaping at termination",
+    "trained with",
+    "seed",
+    "snapshot step",
+    "mean return",
+    "mean length",
+    "phi mean +- std",
+    "phi range",
+    "Spearman(phi, RTG)",
+    "std(shaping)/std(reward), non-terminal steps",
+    "mean shaping at termination",
 ]
 
 

@@ -9,7 +9,9 @@
     env = gym.make("ConfoundedHopper-v5-mask2", shaping="causal")
 """
 
+import warnings
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 from confounded_envs.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from confounded_envs.masks import Mask, validate_mask
@@ -20,7 +22,7 @@ from confounded_envs.registration import (
     register_confounded,
     registered_ids,
 )
-from confounded_envs.registry import METHODS, confounded_id
+from confounded_envs.registry import SHAPING_METHODS, confounded_id, parse_confounded_id
 from confounded_envs.wrappers import MaskObservation, PotentialShapedReward
 from confounded_envs.wrappers.vector import VectorMaskObservation, VectorPotentialShapedReward
 
@@ -33,7 +35,7 @@ ENV_IDS = register_all()
 
 __all__ = [
     "ENV_IDS",
-    "METHODS",
+    "SHAPING_METHODS",
     "CheckpointError",
     "FunctionPotential",
     "MLPPotential",
@@ -45,9 +47,19 @@ __all__ = [
     "confounded_id",
     "load_checkpoint",
     "make_confounded",
+    "parse_confounded_id",
     "register_all",
     "register_confounded",
     "registered_ids",
     "save_checkpoint",
     "validate_mask",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "METHODS":  # renamed: benchmark arms are confounded_envs.benchmark.ARMS
+        warnings.warn(
+            "confounded_envs.METHODS is deprecated; use SHAPING_METHODS", DeprecationWarning, 2
+        )
+        return SHAPING_METHODS
+    raise AttributeError(f"module 'confounded_envs' has no attribute {name!r}")

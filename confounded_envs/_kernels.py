@@ -77,7 +77,7 @@ def _heads_batch(x, w1, b1, ws, bs, wo, bo, use_min, out):  # pragma: no cover -
     for r in range(x.shape[0]):
         out[r] = np.inf if use_min else 0.0
     for k in range(k_heads):
-        h = np.ascontiguousarray(h1[:, k * hdim:(k + 1) * hdim])
+        h = np.ascontiguousarray(h1[:, k * hdim : (k + 1) * hdim])
         _relu_bias_c(h, b1, k * hdim)
         for layer in range(ws.shape[0]):
             h = np.dot(h, ws[layer, k])

@@ -1,7 +1,7 @@
 """Masks: which observation dimensions are hidden from the agent.
 
 This is the one place that defines masks. The environments (``MaskObservation``)
-and the offline data path (``potentials.data``) both go through it, so the
+and the offline data path (``potentials.transitions``) both go through it, so the
 visible/hidden split of a dataset is exactly the one the agent sees online.
 
 A mask is a sorted tuple of 0-based indices into the base environment's

@@ -93,7 +93,14 @@ class _StackedHeads:
         out = np.empty(len(x), np.float32)
         return _kernels.heads_batch(
             np.ascontiguousarray(x, dtype=np.float32),
-            self.w1, self.b1, self.ws, self.bs, self.wo, self.bo, self.use_min, out,
+            self.w1,
+            self.b1,
+            self.ws,
+            self.bs,
+            self.wo,
+            self.bo,
+            self.use_min,
+            out,
         )
 
     def numpy_batch(self, x: np.ndarray) -> np.ndarray:

@@ -28,7 +28,7 @@ from confounded_envs.checkpoints import Checkpoint, load_checkpoint
 from confounded_envs.masks import validate_mask
 from confounded_envs.potential import MLPPotential, Potential, as_potential
 from confounded_envs.registry import (
-    METHODS,
+    SHAPING_METHODS,
     CheckpointNotFoundError,
     TaskEntry,
     confounded_id,
@@ -93,7 +93,7 @@ def resolve_shaping(
                 f"shaping must be None, a method name, a path or a callable, got {shaping!r}"
             )
         return as_potential(shaping), None
-    if isinstance(shaping, str) and shaping in METHODS:
+    if isinstance(shaping, str) and shaping in SHAPING_METHODS:
         try:
             entry = find_checkpoint(env_id, shaping, registry, checkpoint_dir)
         except CheckpointNotFoundError as e:
@@ -119,7 +119,7 @@ def resolve_shaping(
         ckpt = load_checkpoint(path, obs_dim=obs_dim, env_id=env_id)
         return MLPPotential(ckpt), ckpt.metadata.method
     raise ValueError(
-        f"unknown shaping {shaping!r}: use None, one of {list(METHODS)}, a path to a "
+        f"unknown shaping {shaping!r}: use None, one of {list(SHAPING_METHODS)}, a path to a "
         ".safetensors checkpoint, or a callable obs -> float."
     )
 
@@ -141,12 +141,11 @@ def _masked_env(base_id: str, mask: Iterable[int], base_kwargs: dict[str, Any]) 
     return MaskObservation(creator(**{**kwargs, **base_kwargs}), mask=mask)
 
 
-def _shape(env, wrapper, obs_dim, env_id, base_id, shaping, beta, gamma_pbrs, registry,
-           checkpoint_dir):
+def _shape(
+    env, wrapper, obs_dim, env_id, base_id, shaping, beta, gamma_pbrs, registry, checkpoint_dir
+):
     """Wrap ``env`` in the (single or vector) shaping wrapper, or return it unshaped."""
-    potential, method = resolve_shaping(
-        shaping, env_id, base_id, obs_dim, registry, checkpoint_dir
-    )
+    potential, method = resolve_shaping(shaping, env_id, base_id, obs_dim, registry, checkpoint_dir)
     if potential is None:
         return env
     return wrapper(env, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs)
@@ -179,8 +178,18 @@ def make_confounded(
     # mask= override can never pick up the potential of another mask.
     env_id = confounded_id(base_id, env.mask.dims)
     obs_dim = env.observation_space.shape[0]
-    return _shape(env, PotentialShapedReward, obs_dim, env_id, base_id,
-                  shaping, beta, gamma_pbrs, registry, checkpoint_dir)
+    return _shape(
+        env,
+        PotentialShapedReward,
+        obs_dim,
+        env_id,
+        base_id,
+        shaping,
+        beta,
+        gamma_pbrs,
+        registry,
+        checkpoint_dir,
+    )
 
 
 def make_confounded_vector(
@@ -209,8 +218,18 @@ def make_confounded_vector(
     envs = vec_cls(fns, autoreset_mode=gym.vector.AutoresetMode(autoreset_mode))
     env_id = confounded_id(base_id, sorted(mask))
     obs_dim = envs.single_observation_space.shape[0]
-    return _shape(envs, VectorPotentialShapedReward, obs_dim, env_id, base_id,
-                  shaping, beta, gamma_pbrs, registry, checkpoint_dir)
+    return _shape(
+        envs,
+        VectorPotentialShapedReward,
+        obs_dim,
+        env_id,
+        base_id,
+        shaping,
+        beta,
+        gamma_pbrs,
+        registry,
+        checkpoint_dir,
+    )
 
 
 class _SubEnvFactory:

@@ -19,17 +19,19 @@ from __future__ import annotations
 
 import functools
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import yaml
 
 from confounded_envs.checkpoints import checkpoint_paths, sha256_file
 from confounded_envs.masks import mask_from_suffix, mask_to_suffix
 
 __all__ = [
-    "METHODS",
+    "SHAPING_METHODS",
     "PACKAGE_DIR",
     "REGISTRY_ENV_VAR",
     "CHECKPOINTS_ENV_VAR",
@@ -40,13 +42,14 @@ __all__ = [
     "load_registry",
     "package_registry",
     "confounded_id",
+    "parse_confounded_id",
     "find_checkpoint",
     "add_checkpoint_entry",
     "fit_command",
     "user_registry_path",
 ]
 
-METHODS = ("causal", "cql", "trex")
+SHAPING_METHODS = ("causal", "cql", "trex")
 PACKAGE_DIR = Path(__file__).resolve().parent
 REGISTRY_ENV_VAR = "CONFOUNDED_ENVS_REGISTRY"
 CHECKPOINTS_ENV_VAR = "CONFOUNDED_ENVS_CHECKPOINTS"
@@ -65,6 +68,29 @@ class CheckpointNotFoundError(FileNotFoundError, ValueError):
 def confounded_id(base_id: str, mask: tuple[int, ...] | list[int]) -> str:
     """``("Hopper-v5", (5, 6))`` -> ``"ConfoundedHopper-v5-mask5_6"``."""
     return f"Confounded{base_id}-mask{mask_to_suffix(mask)}"
+
+
+_CONFOUNDED_ID = re.compile(r"^Confounded(?P<base>.+)-mask(?P<suffix>[0-9_]+)$")
+
+
+def parse_confounded_id(env_id: str) -> tuple[str, tuple[int, ...]] | None:
+    """The inverse of :func:`confounded_id`: ``(base ID, mask)``, or None for other IDs.
+
+    A registered ID answers from its spec (the kwargs ``gym.make`` will use), so an ID
+    registered under a custom name still parses; otherwise the name is read.
+
+    Example:
+        >>> parse_confounded_id("ConfoundedHopper-v5-mask5_6")
+        ('Hopper-v5', (5, 6))
+        >>> parse_confounded_id("Hopper-v5") is None
+        True
+    """
+    spec = gym.registry.get(env_id)
+    kwargs = (spec.kwargs or {}) if spec is not None else {}
+    if "base_id" in kwargs and "mask" in kwargs:
+        return str(kwargs["base_id"]), tuple(int(i) for i in kwargs["mask"])
+    m = _CONFOUNDED_ID.match(env_id)
+    return (m.group("base"), mask_from_suffix(m.group("suffix"))) if m else None
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
-from confounded_envs.masks import mask_from_suffix
+from confounded_envs.registry import parse_confounded_id
 
 __all__ = ["random_mlp", "write_random_checkpoint"]
 
@@ -53,8 +53,10 @@ def write_random_checkpoint(
         tensors.update(random_mlp(rng, "actor", [obs_dim, *hidden, 2 * actor_dim]))
         tensors["action_noise"] = rng.standard_normal((5, actor_dim)).astype(np.float32)
         network.update(actor="actor", action_noise="action_noise")
-    base_id, suffix = env_id.removeprefix("Confounded").rsplit("-mask", 1)
-    mask = list(mask_from_suffix(suffix))
+    parsed = parse_confounded_id(env_id)
+    if parsed is None:
+        raise ValueError(f"{env_id!r} is not a confounded ID such as 'ConfoundedHopper-v5-mask2'.")
+    base_id, mask = parsed[0], list(parsed[1])
     meta = CheckpointMetadata(
         method=method,
         env_id=env_id,

@@ -3,9 +3,9 @@
 - ``potentials.collect``: make the offline datasets locally (Minari format,
   full observations, behaviour policy that sees the full state);
   ``python -m potentials.collect --help``.
-- ``potentials.data``: the one data path (``load_transitions``) shared by
+- ``potentials.transitions``: the one data path (``load_transitions``) shared by
   fitting, diagnostics and tests; masks come from ``confounded_envs.masks``.
-- ``potentials.datasets``: finding local / official Minari datasets and writing new ones.
+- ``potentials.minari_io``: finding local / official Minari datasets and writing new ones.
 
 Nothing heavy is imported here (no torch, no stable-baselines3).
 """

@@ -122,8 +122,9 @@ def _phase1(t, policy, model, cfg: CausalConfig, trainer: Trainer) -> list[dict]
 
     def losses(idx):
         sx = torch.cat([t["s"][idx], t["x"][idx]], -1)
-        return -policy.log_prob(t["s"][idx], t["x"][idx]).mean(), \
-            -model.log_prob(sx, delta[idx]).mean()
+        return -policy.log_prob(t["s"][idx], t["x"][idx]).mean(), -model.log_prob(
+            sx, delta[idx]
+        ).mean()
 
     def epoch(_: int) -> dict[str, float]:
         tot_p = tot_m = 0.0
@@ -139,12 +140,21 @@ def _phase1(t, policy, model, cfg: CausalConfig, trainer: Trainer) -> list[dict]
             tot_p, tot_m = tot_p + lp.item(), tot_m + lm.item()
         with torch.no_grad():
             vp, vm = losses(val if n_val else train)
-        return {"policy_nll": tot_p / len(batches), "model_nll": tot_m / len(batches),
-                "val_policy_nll": vp.item(), "val_model_nll": vm.item()}
+        return {
+            "policy_nll": tot_p / len(batches),
+            "model_nll": tot_m / len(batches),
+            "val_policy_nll": vp.item(),
+            "val_model_nll": vm.item(),
+        }
 
-    phase = Phase("phase1_models", cfg.model_epochs, {"policy": policy, "model": model},
-                  {"policy": opt_p, "model": opt_m}, epoch,
-                  select={"policy": "val_policy_nll", "model": "val_model_nll"})
+    phase = Phase(
+        "phase1_models",
+        cfg.model_epochs,
+        {"policy": policy, "model": model},
+        {"policy": opt_p, "model": opt_m},
+        epoch,
+        select={"policy": "val_policy_nll", "model": "val_model_nll"},
+    )
     return trainer.run(phase)
 
 
@@ -247,8 +257,9 @@ def fit_value(
             else:
                 p, s_alt, s_next = prep.p[idx], prep.s_alt[idx], prep.s_next[idx]
             with torch.no_grad():
-                y_t = _target(v_target, p, s_alt, s_next, t["y"][idx], done[idx],
-                              b, vmin, vmax, cfg)
+                y_t = _target(
+                    v_target, p, s_alt, s_next, t["y"][idx], done[idx], b, vmin, vmax, cfg
+                )
             pred = v(t["s"][idx])  # (2, B)
             loss = 0.5 * (pred - y_t).pow(2).mean(1).sum()
             opt.zero_grad()
@@ -260,13 +271,17 @@ def fit_value(
             v_mean += pred.detach().min(0).values.mean().item()
         return {"value_loss": tot / n_batches, "mean_value": v_mean / n_batches}
 
-    phase = Phase("phase2_value", cfg.value_epochs, {"v": v, "v_target": v_target}, {"v": opt},
-                  epoch)
+    phase = Phase(
+        "phase2_value", cfg.value_epochs, {"v": v, "v_target": v_target}, {"v": opt}, epoch
+    )
     return v, trainer.run(phase)
 
 
 def fit_causal(
-    arrays: OfflineArrays, cfg: CausalConfig, run_dir: str | Path, progress: bool = True,
+    arrays: OfflineArrays,
+    cfg: CausalConfig,
+    run_dir: str | Path,
+    progress: bool = True,
     reward_bound: float | None = None,
 ) -> FitOutput:
     """Both phases on normalised arrays.
@@ -275,8 +290,14 @@ def fit_causal(
     """
     torch.manual_seed(cfg.seed)
     t = arrays.tensors()
-    trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress,
-                      data_fingerprint=arrays.fingerprint(), extendable=("value_epochs",))
+    trainer = Trainer(
+        run_dir,
+        asdict(cfg),
+        seed=cfg.seed,
+        progress=progress,
+        data_fingerprint=arrays.fingerprint(),
+        extendable=("value_epochs",),
+    )
     policy, model = _models(t["s"].shape[1], t["x"].shape[1], cfg)
     hist1 = _phase1(t, policy, model, cfg, trainer)
     policy.requires_grad_(False)

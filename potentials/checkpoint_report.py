@@ -93,7 +93,7 @@ def commands(registry) -> list[str]:
 
 PREAMBLE = """# Packaged potentials
 
-Made by `benchmarks/pretrain_potentials.py` (the `potentials.fit` commands are listed
+Made by `scripts/pretrain_potentials.py` (the `potentials.fit` commands are listed
 below) on the datasets of `docs/datasets.md`, on the project's 2-core CPU machine,
 and regenerated from the checkpoints' own metadata by
 `python -m potentials.checkpoint_report --out docs/checkpoints.md`.
@@ -143,9 +143,13 @@ def report(registry) -> str:
         "|---|---|---:|---|---|---|---:|---:|---|",
     ]
     body = (
-        ["## Causal bounds", ""] + causal_summary(registry)
-        + ["", "## All checkpoints", ""] + head + rows(registry)
-        + ["", "Commands:", ""] + commands(registry)
+        ["## Causal bounds", ""]
+        + causal_summary(registry)
+        + ["", "## All checkpoints", ""]
+        + head
+        + rows(registry)
+        + ["", "Commands:", ""]
+        + commands(registry)
     )
     return PREAMBLE + "\n".join(body) + "\n"
 

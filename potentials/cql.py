@@ -96,8 +96,9 @@ def action_noise(cfg: CQLConfig, act_dim: int) -> torch.Tensor:
     return torch.randn((cfg.potential_samples, act_dim), generator=gen, device="cpu")
 
 
-def expected_q(q: HeadsMLP, actor: TanhGaussian, s: torch.Tensor,
-               noise: torch.Tensor) -> torch.Tensor:
+def expected_q(
+    q: HeadsMLP, actor: TanhGaussian, s: torch.Tensor, noise: torch.Tensor
+) -> torch.Tensor:
     """``(B,)`` the potential ``mean_k min_heads Q(s, tanh(mu + std * noise_k))`` in torch.
 
     The same formula ``MLPPotential`` evaluates from the checkpoint (tests compare them).
@@ -152,8 +153,10 @@ class _Learner:
         # Autotuned alpha starts at 1 (CleanRL's log_alpha = 0); a fixed one is cfg.alpha.
         self.temp = _Temperature(1.0 if cfg.autotune else cfg.alpha)
         self.temp.requires_grad_(cfg.autotune)
-        self.opts = {"q": torch.optim.Adam(self.q.parameters(), lr=cfg.critic_lr),
-                     "actor": torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)}
+        self.opts = {
+            "q": torch.optim.Adam(self.q.parameters(), lr=cfg.critic_lr),
+            "actor": torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr),
+        }
         if cfg.autotune:
             self.opts["alpha"] = torch.optim.Adam(self.temp.parameters(), lr=cfg.alpha_lr)
         self.a, self.cfg = a, cfg
@@ -182,11 +185,16 @@ class _Learner:
         polyak_update(self.q_target, self.q, cfg.tau)
         n = cfg.n_action_samples
         # Tensors, not floats: one device sync per epoch instead of several per step.
-        return {"td_loss": td.detach(), "cql_penalty": penalty.detach().sum(),
-                "actor_loss": actor_loss, "alpha": alpha, "entropy": -lp.mean(),
-                "q_data": q_data.detach().min(0).values.mean(),
-                "q_random": q_ood[:, :n].min(0).values.mean(),
-                "q_policy": q_ood[:, n:2 * n].min(0).values.mean()}
+        return {
+            "td_loss": td.detach(),
+            "cql_penalty": penalty.detach().sum(),
+            "actor_loss": actor_loss,
+            "alpha": alpha,
+            "entropy": -lp.mean(),
+            "q_data": q_data.detach().min(0).values.mean(),
+            "q_random": q_ood[:, :n].min(0).values.mean(),
+            "q_policy": q_ood[:, n : 2 * n].min(0).values.mean(),
+        }
 
     def _actor_step(self, s, alpha, gen) -> tuple[torch.Tensor, torch.Tensor]:
         x_new, lp = self.actor.sample(s, generator=gen)
@@ -200,16 +208,23 @@ class _Learner:
         return loss.detach(), lp.detach()
 
 
-def fit_cql(arrays: OfflineArrays, cfg: CQLConfig, run_dir: str | Path,
-            progress: bool = True) -> FitOutput:
+def fit_cql(
+    arrays: OfflineArrays, cfg: CQLConfig, run_dir: str | Path, progress: bool = True
+) -> FitOutput:
     """CQL on normalised arrays; the potential is ``E_{x~pi(s)} min(Q1, Q2)(s, x)``.
 
     Bootstraps through truncated steps (only ``terminated`` ends the return).
     """
     t = arrays.tensors()
     d, a = t["s"].shape[1], t["x"].shape[1]
-    trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress,
-                      data_fingerprint=arrays.fingerprint(), extendable=("epochs",))
+    trainer = Trainer(
+        run_dir,
+        asdict(cfg),
+        seed=cfg.seed,
+        progress=progress,
+        data_fingerprint=arrays.fingerprint(),
+        extendable=("epochs",),
+    )
     learner = _Learner(d, a, cfg)
     done = t["terminated"].float()
     n = len(t["y"])
@@ -217,18 +232,42 @@ def fit_cql(arrays: OfflineArrays, cfg: CQLConfig, run_dir: str | Path,
     def epoch(_: int) -> dict[str, float]:
         rows = []
         for idx in minibatches(n, cfg.batch_size, trainer.generator):
-            rows.append(learner.step(t["s"][idx], t["x"][idx], t["y"][idx], t["s_next"][idx],
-                                     done[idx], trainer.generator))
+            rows.append(
+                learner.step(
+                    t["s"][idx],
+                    t["x"][idx],
+                    t["y"][idx],
+                    t["s_next"][idx],
+                    done[idx],
+                    trainer.generator,
+                )
+            )
         return {k: (sum(r[k] for r in rows) / len(rows)).item() for k in rows[0]}
 
     phase = Phase("cql", cfg.epochs, learner.modules(), learner.opts, epoch)
     history = trainer.run(phase)
     noise = action_noise(cfg, a)
-    tensors = {**learner.q.export(["q0", "q1"]), **export_sequential(learner.actor.net, "actor"),
-               "action_noise": noise.numpy()}
-    network = {"heads": ["q0", "q1"], "reduce": "min", "actor": "actor",
-               "action_noise": "action_noise", "log_std_bounds": list(LOG_STD_BOUNDS)}
-    return FitOutput(tensors=tensors, network=network, history={"cql": history},
-                     extras={"q": learner.q, "q_target": learner.q_target,
-                             "actor": learner.actor, "noise": noise,
-                             "alpha": learner.temp.value().item()})
+    tensors = {
+        **learner.q.export(["q0", "q1"]),
+        **export_sequential(learner.actor.net, "actor"),
+        "action_noise": noise.numpy(),
+    }
+    network = {
+        "heads": ["q0", "q1"],
+        "reduce": "min",
+        "actor": "actor",
+        "action_noise": "action_noise",
+        "log_std_bounds": list(LOG_STD_BOUNDS),
+    }
+    return FitOutput(
+        tensors=tensors,
+        network=network,
+        history={"cql": history},
+        extras={
+            "q": learner.q,
+            "q_target": learner.q_target,
+            "actor": learner.actor,
+            "noise": noise,
+            "alpha": learner.temp.value().item(),
+        },
+    )

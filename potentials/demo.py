@@ -41,8 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     cfg = CausalConfig(model_epochs=5, value_epochs=10, batch_size=256)
     weights, metrics = fit(env_id, "causal", ids, cfg, out / "checkpoints", progress=True)
     for ds, m in metrics["per_dataset"].items():
-        print(f"      {ds}: mean potential {m['mean_potential']:+.2f}, "
-              f"mean return-to-go {m['mean_rtg']:+.2f}")
+        print(
+            f"      {ds}: mean potential {m['mean_potential']:+.2f}, "
+            f"mean return-to-go {m['mean_rtg']:+.2f}"
+        )
     print(f"[3/3] SAC on gym.make({env_id!r}, shaping={weights.name!r})")
     from stable_baselines3 import SAC
 
@@ -60,8 +62,10 @@ def main(argv: list[str] | None = None) -> int:
             shaped.append(sret)
             ret = sret = 0.0
             obs, _ = env.reset()
-    print(f"      {len(returns)} eval episodes: true return {np.mean(returns):.1f}, "
-          f"shaped return {np.mean(shaped):.1f}")
+    print(
+        f"      {len(returns)} eval episodes: true return {np.mean(returns):.1f}, "
+        f"shaped return {np.mean(shaped):.1f}"
+    )
     print(f"done; files in {out}")
     return 0
 

@@ -25,7 +25,7 @@ Usage::
         [--gamma 0.99] [--out docs/diagnostics/hopper]
 
 writes ``rcit.csv``, ``rcit.json`` and ``rcit.png`` under ``--out`` and prints a
-markdown table. The data goes through :func:`potentials.data.load_transitions` once;
+markdown table. The data goes through :func:`potentials.transitions.load_transitions` once;
 the full observation is put back together from its visible and hidden parts.
 
 Statistic and p-value are those of causal-learn's RCIT implementation
@@ -53,7 +53,7 @@ import numpy as np
 
 from confounded_envs.registration import register_confounded
 from confounded_envs.registry import package_registry
-from potentials.data import Transitions, load_transitions
+from potentials.transitions import Transitions, load_transitions
 
 __all__ = [
     "TESTS",
@@ -221,9 +221,7 @@ def _derive_seed(*keys: int) -> int:
     return int(np.random.SeedSequence([k % 2**32 for k in keys]).generate_state(1)[0])
 
 
-def _test_arrays(
-    s: _Sample, dim: int, test: str
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _test_arrays(s: _Sample, dim: int, test: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(X, Y, Z) of ``test`` for ``dim``; the noise control conditions on the full obs."""
     if dim == NOISE_DIM:
         s_h, rest, next_rest = s.noise, s.obs, s.next_obs
@@ -273,7 +271,7 @@ def diagnose(
 
     Args:
         data: transitions of the base task (any mask; the full observation is rebuilt),
-            or Minari dataset IDs loaded through :func:`potentials.data.load_transitions`.
+            or Minari dataset IDs loaded through :func:`potentials.transitions.load_transitions`.
         base_id: the base task, e.g. ``Hopper-v5``; required with dataset IDs.
         dims: observation dims to test (0-based, full observation).
         n: rows subsampled (seeded, the same rows for every dim and test).
@@ -337,8 +335,11 @@ def format_table(rows: Sequence[DiagnosticRow]) -> str:
         cells = ["noise" if dim == NOISE_DIM else str(dim), first.label]
         for t in tests:
             r = by_test.get(t)
-            cells += [f"{r.statistic:.3g}", f"{r.p_value:.2g}", f"{r.z_score:.1f}"] if r else [
-                "", "", ""]
+            cells += (
+                [f"{r.statistic:.3g}", f"{r.p_value:.2g}", f"{r.z_score:.1f}"]
+                if r
+                else ["", "", ""]
+            )
         if ratio:
             cells.append(f"{by_test['return'].statistic / noise.statistic:.1f}")
         lines.append("| " + " | ".join(cells) + " |")
@@ -366,8 +367,13 @@ def _plot(rows: Sequence[DiagnosticRow], path: Path, title: str) -> None:
         for ax, (field, vals) in zip(axes[:, col], values.items(), strict=True):
             ax.bar([str(d) for d in dims], vals, color=colours)
             if NOISE_DIM in dims:
-                ax.axhline(vals[dims.index(NOISE_DIM)], color="tab:red", ls="--", lw=1,
-                           label="noise control (dim -1)")
+                ax.axhline(
+                    vals[dims.index(NOISE_DIM)],
+                    color="tab:red",
+                    ls="--",
+                    lw=1,
+                    label="noise control (dim -1)",
+                )
                 ax.legend(fontsize=8)
             ax.set_xlabel("observation dim h")
             ax.set_ylabel("RCIT statistic" if field == "statistic" else "z-score")
@@ -425,25 +431,49 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="RCIT confounding diagnostics for each observation dim of a task.",
     )
     p.add_argument("--task", required=True, help="base task, e.g. Hopper-v5")
-    p.add_argument("--dataset", action="append", required=True,
-                   help="Minari dataset ID (repeat to pool several levels)")
+    p.add_argument(
+        "--dataset",
+        action="append",
+        required=True,
+        help="Minari dataset ID (repeat to pool several levels)",
+    )
     p.add_argument("--n", type=int, default=2000, help="rows subsampled (default 2000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dims", type=_parse_dims, default=None, help="'all' or e.g. '1,2,3'")
     p.add_argument("--gamma", type=float, default=0.99, help="discount of the return-to-go")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output folder (default docs/diagnostics/<task name>)")
-    p.add_argument("--repeats", type=int, default=5,
-                   help="RCIT random-feature draws per row, medians reported (default 5)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default docs/diagnostics/<task name>)",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="RCIT random-feature draws per row, medians reported (default 5)",
+    )
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    rows = diagnose(args.dataset, args.task, dims=args.dims, n=args.n, seed=args.seed,
-                    gamma=args.gamma, repeats=args.repeats, progress=not args.no_progress)
+    rows = diagnose(
+        args.dataset,
+        args.task,
+        dims=args.dims,
+        n=args.n,
+        seed=args.seed,
+        gamma=args.gamma,
+        repeats=args.repeats,
+        progress=not args.no_progress,
+    )
     meta = {
-        "task": args.task, "datasets": args.dataset, "n": rows[0].n if rows else 0,
-        "seed": args.seed, "gamma": args.gamma, "repeats": args.repeats,
-        "command": "python -m potentials.diagnose " + shlex.join(sys.argv[1:] if argv is None
-                                                                 else list(argv)),
+        "task": args.task,
+        "datasets": args.dataset,
+        "n": rows[0].n if rows else 0,
+        "seed": args.seed,
+        "gamma": args.gamma,
+        "repeats": args.repeats,
+        "command": "python -m potentials.diagnose "
+        + shlex.join(sys.argv[1:] if argv is None else list(argv)),
     }
     paths = write_outputs(rows, args.out or _default_out(args.task), meta)
     print(format_table(rows))

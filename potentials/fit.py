@@ -54,8 +54,12 @@ def field_docs(cls: type) -> dict[str, str]:
     body = tree.body[0].body
     docs = {}
     for a, b in zip(body, body[1:], strict=False):
-        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) \
-                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str):
+        if (
+            isinstance(a, ast.AnnAssign)
+            and isinstance(b, ast.Expr)
+            and isinstance(b.value, ast.Constant)
+            and isinstance(b.value.value, str)
+        ):
             docs[a.target.id] = b.value.value.strip()
     return docs
 
@@ -79,17 +83,32 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
     pre.add_argument("--method", default="causal")
     known, _ = pre.parse_known_args(argv)
     p = argparse.ArgumentParser(
-        prog="python -m potentials.fit", description=__doc__.split("\n\n")[0],
+        prog="python -m potentials.fit",
+        description=__doc__.split("\n\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--env", required=True, help="confounded env ID, e.g. ConfoundedHopper-v5-mask2")
     p.add_argument("--method", choices=list(METHOD_SPECS), default="causal", help="potential")
-    p.add_argument("--dataset", action="append", required=True,
-                   help="Minari dataset ID; repeat to pool several (e.g. simple, medium, expert)")
-    p.add_argument("--out", type=Path, default=Path("checkpoints"),
-                   help="output dir: <out>/<env>/<method>.{safetensors,json} and <method>.run/")
-    p.add_argument("--register", nargs="?", const="user", default=None, metavar="REGISTRY",
-                   help="add the checkpoint to a registry file (no value: the user registry)")
+    p.add_argument(
+        "--dataset",
+        action="append",
+        required=True,
+        help="Minari dataset ID; repeat to pool several (e.g. simple, medium, expert)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("checkpoints"),
+        help="output dir: <out>/<env>/<method>.{safetensors,json} and <method>.run/",
+    )
+    p.add_argument(
+        "--register",
+        nargs="?",
+        const="user",
+        default=None,
+        metavar="REGISTRY",
+        help="add the checkpoint to a registry file (no value: the user registry)",
+    )
     p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     p.add_argument("--download", action="store_true", help="try Minari's remote for missing data")
@@ -124,23 +143,36 @@ def evaluate_checkpoint(weights: Path, tr, scale, gamma: float) -> dict[str, Any
     per = {}
     for k, ds in enumerate(tr.dataset_ids):
         sel = tr.dataset_index == k
-        per[ds] = {"mean_potential": float(phi[sel].mean()), "mean_rtg": float(rtg[sel].mean()),
-                   "share_potential_ge_rtg": float((phi[sel] >= rtg[sel]).mean())}
-    return {"finite": bool(np.isfinite(phi).all()), "per_dataset": per,
-            "share_potential_ge_rtg": float((phi >= rtg).mean())}
+        per[ds] = {
+            "mean_potential": float(phi[sel].mean()),
+            "mean_rtg": float(rtg[sel].mean()),
+            "share_potential_ge_rtg": float((phi[sel] >= rtg[sel]).mean()),
+        }
+    return {
+        "finite": bool(np.isfinite(phi).all()),
+        "per_dataset": per,
+        "share_potential_ge_rtg": float((phi >= rtg).mean()),
+    }
 
 
-def fit(env_id: str, method_name: str, dataset_ids: Sequence[str], cfg: Any, out: Path,
-        progress: bool = True, download: bool = False,
-        command: str | None = None) -> tuple[Path, dict[str, Any]]:
+def fit(
+    env_id: str,
+    method_name: str,
+    dataset_ids: Sequence[str],
+    cfg: Any,
+    out: Path,
+    progress: bool = True,
+    download: bool = False,
+    command: str | None = None,
+) -> tuple[Path, dict[str, Any]]:
     """Load, normalise, fit, write the checkpoint and evaluate it; returns (weights, metrics).
 
     The evaluation on the data (and the command, when given) is stored in the
     checkpoint's metadata ``metrics``, so ``docs/checkpoints.md`` is made from the files.
     """
-    from potentials.data import load_transitions
     from potentials.export import checkpoint_stem, write_checkpoint
     from potentials.normalisation import normalise
+    from potentials.transitions import load_transitions
 
     _, fit_fn = method(method_name)
     tr = load_transitions(dataset_ids, env_id, download=download)
@@ -148,8 +180,9 @@ def fit(env_id: str, method_name: str, dataset_ids: Sequence[str], cfg: Any, out
     run_dir = checkpoint_stem(out, env_id, method_name).with_suffix(".run")
     result = fit_fn(arrays, cfg, run_dir, progress=progress)
     gamma = getattr(cfg, "gamma", 0.99)
-    kw = dict(method=method_name, tr=tr, fit=result, norm=norm, scale=scale, config=cfg,
-              gamma=gamma)
+    kw = dict(
+        method=method_name, tr=tr, fit=result, norm=norm, scale=scale, config=cfg, gamma=gamma
+    )
     weights = write_checkpoint(out, **kw)
     metrics = evaluate_checkpoint(weights, tr, scale, gamma)
     (run_dir / "evaluation.json").write_text(json.dumps(metrics, indent=2) + "\n")
@@ -168,12 +201,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     if resolve_device(args.device).type != "cpu":
         torch.set_default_device(resolve_device(args.device))
-    command = "python -m potentials.fit " + " ".join(
-        sys.argv[1:] if argv is None else list(argv))
+    command = "python -m potentials.fit " + " ".join(sys.argv[1:] if argv is None else list(argv))
     try:
-        weights, metrics = fit(args.env, args.method, args.dataset, cfg, args.out,
-                               progress=not args.no_progress, download=args.download,
-                               command=command)
+        weights, metrics = fit(
+            args.env,
+            args.method,
+            args.dataset,
+            cfg,
+            args.out,
+            progress=not args.no_progress,
+            download=args.download,
+            command=command,
+        )
     except (ValueError, FileNotFoundError) as e:  # bad input: the message says what to do
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -186,10 +225,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         from confounded_envs.checkpoints import sha256_file
 
-        entry = {"path": str(weights), "sha256": sha256_file(weights),
-                 "metadata_sha256": sha256_file(weights.with_suffix(".json"))}
-    print("registry.yaml entry:\n" + yaml.safe_dump(
-        {"checkpoints": {args.env: {args.method: entry}}}, sort_keys=False))
+        entry = {
+            "path": str(weights),
+            "sha256": sha256_file(weights),
+            "metadata_sha256": sha256_file(weights.with_suffix(".json")),
+        }
+    print(
+        "registry.yaml entry:\n"
+        + yaml.safe_dump({"checkpoints": {args.env: {args.method: entry}}}, sort_keys=False)
+    )
     return 0
 
 

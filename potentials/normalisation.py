@@ -91,12 +91,16 @@ class OfflineArrays:
 
 
 def normalise(tr) -> tuple[OfflineArrays, Normaliser, RewardScale]:
-    """Normalise :class:`potentials.data.Transitions` with their own statistics."""
+    """Normalise :class:`potentials.transitions.Transitions` with their own statistics."""
     norm = Normaliser.fit(tr.obs)
     scale = RewardScale.fit(tr.rewards)
     arrays = OfflineArrays(
-        s=norm(tr.obs), x=scale_actions(tr.actions, tr.action_low, tr.action_high),
-        y=scale(tr.rewards), s_next=norm(tr.next_obs), terminated=tr.terminated.astype(bool),
-        truncated=tr.truncated.astype(bool), episode=tr.episode.astype(np.int64),
+        s=norm(tr.obs),
+        x=scale_actions(tr.actions, tr.action_low, tr.action_high),
+        y=scale(tr.rewards),
+        s_next=norm(tr.next_obs),
+        terminated=tr.terminated.astype(bool),
+        truncated=tr.truncated.astype(bool),
+        episode=tr.episode.astype(np.int64),
     )
     return arrays, norm, scale

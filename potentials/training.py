@@ -76,9 +76,15 @@ class Phase:
 class Trainer:
     """Runs phases in ``run_dir`` with per-epoch snapshots and CSV logs."""
 
-    def __init__(self, run_dir: str | Path, config: dict[str, Any], seed: int,
-                 progress: bool = True, data_fingerprint: str | None = None,
-                 extendable: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        run_dir: str | Path,
+        config: dict[str, Any],
+        seed: int,
+        progress: bool = True,
+        data_fingerprint: str | None = None,
+        extendable: tuple[str, ...] = (),
+    ):
         """``extendable``: config keys that may grow between runs (the last phase's epochs):
         rerunning with more epochs continues the fit; the result equals a fit run with
         that many epochs from the start (nothing depends on the total)."""
@@ -108,8 +114,7 @@ class Trainer:
         def fixed(c: dict[str, Any]) -> dict[str, Any]:
             return {k: v for k, v in c.items() if k not in self.extendable}
 
-        if path.exists() and fixed(json.loads(path.read_text())) != fixed(
-                json.loads(text)):
+        if path.exists() and fixed(json.loads(path.read_text())) != fixed(json.loads(text)):
             raise ConfigMismatch(
                 f"{self.run_dir} holds a fit made with another configuration ({path}). "
                 "Use another output directory, or delete it to start over."

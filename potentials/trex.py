@@ -153,17 +153,19 @@ def _bt_loss(pred: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 @torch.no_grad()
 def _rewards(net: HeadsMLP, s: torch.Tensor, chunk: int = 65536) -> torch.Tensor:
-    return torch.cat([net(s[i:i + chunk])[0] for i in range(0, len(s), chunk)])
+    return torch.cat([net(s[i : i + chunk])[0] for i in range(0, len(s), chunk)])
 
 
 @torch.no_grad()
 def _episode_accuracy(net: HeadsMLP, s: torch.Tensor, eps: Episodes) -> float:
     """Share of held-out episode pairs (different returns) ordered right by summed ``r``."""
-    rows = torch.cat([torch.arange(int(a), int(a + n)) for a, n in zip(eps.start, eps.length,
-                                                                      strict=True)])
+    rows = torch.cat(
+        [torch.arange(int(a), int(a + n)) for a, n in zip(eps.start, eps.length, strict=True)]
+    )
     ep_of_row = torch.repeat_interleave(torch.arange(len(eps)), eps.length)
     pred = torch.zeros(len(eps), dtype=torch.float64).index_add_(
-        0, ep_of_row, _rewards(net, s[rows]).double())
+        0, ep_of_row, _rewards(net, s[rows]).double()
+    )
     true_diff = eps.ret[:, None] - eps.ret[None, :]
     pred_diff = pred[:, None] - pred[None, :]
     valid = true_diff > 0
@@ -190,8 +192,9 @@ def standardised(net: HeadsMLP, mean: float, std: float) -> HeadsMLP:
     return out
 
 
-def fit_trex(arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path,
-             progress: bool = True) -> FitOutput:
+def fit_trex(
+    arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path, progress: bool = True
+) -> FitOutput:
     """Fit ``r(s)`` by snippet ranking; the potential is ``r`` (standardised by default).
 
     Runs on the CPU whatever the default device: the fit is small (minutes) and every
@@ -201,12 +204,17 @@ def fit_trex(arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path,
         return _fit(arrays, cfg, run_dir, progress)
 
 
-def _fit(arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path,
-         progress: bool) -> FitOutput:
+def _fit(arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path, progress: bool) -> FitOutput:
     s = torch.as_tensor(np.asarray(arrays.s, dtype=np.float32))
     train, val = _split(Episodes.from_arrays(arrays.episode, arrays.y), cfg)
-    trainer = Trainer(run_dir, asdict(cfg), seed=cfg.seed, progress=progress,
-                      data_fingerprint=arrays.fingerprint(), extendable=("epochs",))
+    trainer = Trainer(
+        run_dir,
+        asdict(cfg),
+        seed=cfg.seed,
+        progress=progress,
+        data_fingerprint=arrays.fingerprint(),
+        extendable=("epochs",),
+    )
     torch.manual_seed(cfg.seed + 3)  # network init
     net = HeadsMLP(s.shape[1], 1, cfg.hidden, cfg.layers)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -225,15 +233,22 @@ def _fit(arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path,
             tot_loss, tot_acc = tot_loss + loss.item(), tot_acc + acc.item()
         with torch.no_grad():
             v_loss, v_acc = _bt_loss(_snippet_returns(net, s, val_rows, val_mask))
-        return {"loss": tot_loss / len(batches), "acc": tot_acc / len(batches),
-                "val_loss": v_loss.item(), "val_acc": v_acc.item(),
-                "val_episode_acc": _episode_accuracy(net, s, val)}
+        return {
+            "loss": tot_loss / len(batches),
+            "acc": tot_acc / len(batches),
+            "val_loss": v_loss.item(),
+            "val_acc": v_acc.item(),
+            "val_episode_acc": _episode_accuracy(net, s, val),
+        }
 
     phase = Phase("trex", cfg.epochs, {"r": net}, {"r": opt}, epoch, select={"r": "val_loss"})
     history = trainer.run(phase)
     r = _rewards(net, s)
-    mean, std = (float(r.mean()), float(r.std().clamp(min=1e-8))) if cfg.standardise else (0., 1.)
+    mean, std = (float(r.mean()), float(r.std().clamp(min=1e-8))) if cfg.standardise else (0.0, 1.0)
     exported = standardised(net, mean, std)
-    return FitOutput(tensors=exported.export(["r0"]), network={"heads": ["r0"], "reduce": "mean"},
-                     history={"trex": history},
-                     extras={"reward": net, "potential": exported, "r_mean": mean, "r_std": std})
+    return FitOutput(
+        tensors=exported.export(["r0"]),
+        network={"heads": ["r0"], "reduce": "mean"},
+        history={"trex": history},
+        extras={"reward": net, "potential": exported, "r_mean": mean, "r_std": std},
+    )

@@ -6,6 +6,25 @@ import pytest
 
 
 @pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Every test runs with one torch thread, and a test that changes it cannot leak.
+
+    Why: two threads on a busy 2-core machine ran 7-10x slower than one (SAC: 74 -> 0.8
+    steps/s), and torch.set_num_threads is process-wide, so one test's setting used to
+    slow every test after it.
+    """
+    try:
+        import torch
+    except ImportError:  # the env-only install: nothing to pin
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(autouse=True)
 def _no_user_registry(tmp_path_factory, monkeypatch):
     """Tests never see the developer's own ~/.config/confounded-envs/registry.yaml."""
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.mktemp("xdg")))
@@ -40,6 +59,9 @@ def tiny_levels(minari_tmp) -> list[str]:
     from potentials.collect import collect_tiny
 
     return collect_tiny(
-        "Hopper-v5", ["tiny-random", "tiny-still"], steps_per_level=400, max_episode_steps=50,
+        "Hopper-v5",
+        ["tiny-random", "tiny-still"],
+        steps_per_level=400,
+        max_episode_steps=50,
         ref_episodes=5,
     )

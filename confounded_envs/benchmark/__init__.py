@@ -18,10 +18,11 @@ and SB3/torch/pandas are imported only when their parts are used.
 
 from __future__ import annotations
 
+import warnings
 from importlib import import_module
 from typing import Any
 
-from confounded_envs.benchmark.config import BASELINE, METHODS, RunConfig, SACConfig
+from confounded_envs.benchmark.config import ARMS, BASELINE, RunConfig, SACConfig
 from confounded_envs.benchmark.envs import base_id_of, env_key, make_eval_env, make_train_env
 from confounded_envs.benchmark.evaluation import eval_index_of, eval_seeds, evaluate_policy
 from confounded_envs.benchmark.results import ResultWriter, read_done, run_dir
@@ -41,8 +42,8 @@ _LAZY = {
 }
 
 __all__ = [
+    "ARMS",
     "BASELINE",
-    "METHODS",
     "RunConfig",
     "SACConfig",
     "ResultWriter",
@@ -62,4 +63,9 @@ __all__ = [
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
         return getattr(import_module(f"confounded_envs.benchmark.{_LAZY[name]}"), name)
+    if name == "METHODS":  # renamed: it never meant what confounded_envs.METHODS meant
+        warnings.warn(
+            "confounded_envs.benchmark.METHODS is deprecated; use ARMS", DeprecationWarning, 2
+        )
+        return ARMS
     raise AttributeError(f"module 'confounded_envs.benchmark' has no attribute {name!r}")

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from confounded_envs.benchmark.config import METHODS, SACConfig, parse_list, parse_seeds
+from confounded_envs.benchmark.config import ARMS, SACConfig, parse_list, parse_seeds
 
 __all__ = ["main", "build_parser"]
 
@@ -33,7 +33,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "--methods",
         dest="methods",
         action="append",
-        help=f"methods, comma-separated, from {', '.join(METHODS)} [default: none]",
+        help=f"methods, comma-separated, from {', '.join(ARMS)} [default: none]",
     )
     p.add_argument("--seeds", default="5", help="a count (0..N-1) or a comma list")
     p.add_argument("--steps", type=int, default=1_000_000, help="environment steps per run")

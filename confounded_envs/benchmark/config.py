@@ -12,12 +12,12 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from confounded_envs.registry import METHODS as SHAPING_METHODS
+from confounded_envs.registry import SHAPING_METHODS
 
 __all__ = [
     "BASELINE",
     "DEVIATIONS",
-    "METHODS",
+    "ARMS",
     "SHAPING_METHODS",
     "SACConfig",
     "RunConfig",
@@ -28,7 +28,8 @@ __all__ = [
 BASELINE = "none"
 # The rows of the paper's tables: unshaped SAC on the masked env ("none"), the three
 # shaped variants, SAC on the unmasked base env ("full") and the memory baseline.
-METHODS = (BASELINE, *SHAPING_METHODS, "full", "framestack")
+# Not confounded_envs.SHAPING_METHODS: those are the potentials a shaped env can load.
+ARMS = (BASELINE, *SHAPING_METHODS, "full", "framestack")
 # Where SB3 SAC differs from the paper's SAC; saved in every config.json.
 DEVIATIONS = {
     "policy_delay": "paper: actor trained every 2nd step; SB3 SAC: at every gradient step",
@@ -71,7 +72,7 @@ class RunConfig:
 
     Attributes:
         env_id: the confounded env ID (for ``method="full"`` its unmasked base task is trained).
-        method: one of :data:`METHODS`.
+        method: one of :data:`ARMS`.
         seed: training seed (SB3 seeds torch, numpy and the env with it).
         total_steps: environment steps to train for.
         eval_every: evaluate every this many steps (and at ``total_steps``).
@@ -107,8 +108,8 @@ class RunConfig:
     def __post_init__(self) -> None:
         if isinstance(self.sac, dict):
             self.sac = SACConfig(**self.sac)
-        if self.method not in METHODS:
-            raise ValueError(f"unknown method {self.method!r}; choose from {list(METHODS)}")
+        if self.method not in ARMS:
+            raise ValueError(f"unknown method {self.method!r}; choose from {list(ARMS)}")
         if not 0 <= self.seed < MAX_TRAIN_SEED:
             raise ValueError(f"seed must be in [0, 2**31), got {self.seed}")
         for name in ("total_steps", "eval_every", "eval_episodes", "snapshot_every"):

@@ -10,7 +10,6 @@ for the paper's Recurrent SAC, which SB3 does not have).
 from __future__ import annotations
 
 import importlib
-import re
 from typing import Any
 
 import gymnasium as gym
@@ -18,8 +17,8 @@ import numpy as np
 from gymnasium.wrappers import FlattenObservation, FrameStackObservation
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs, also in worker processes)
-from confounded_envs.benchmark.config import METHODS, SHAPING_METHODS, RunConfig
-from confounded_envs.registry import find_checkpoint, package_registry
+from confounded_envs.benchmark.config import ARMS, SHAPING_METHODS, RunConfig
+from confounded_envs.registry import find_checkpoint, package_registry, parse_confounded_id
 from confounded_envs.wrappers import PotentialShapedReward
 
 __all__ = [
@@ -32,17 +31,11 @@ __all__ = [
     "shaping_info",
 ]
 
-_CONFOUNDED = re.compile(r"^Confounded(?P<base>.+)-mask[0-9_]+$")
-
 
 def base_id_of(env_id: str) -> str:
     """``"ConfoundedHopper-v5-mask2"`` -> ``"Hopper-v5"``; other IDs are returned as they are."""
-    if env_id in gym.registry:
-        base = gym.spec(env_id).kwargs.get("base_id")
-        if base:
-            return base
-    m = _CONFOUNDED.match(env_id)
-    return m.group("base") if m else env_id
+    parsed = parse_confounded_id(env_id)
+    return parsed[0] if parsed else env_id
 
 
 def env_key(env_id: str, method: str) -> str:
@@ -90,8 +83,8 @@ def make_env(
     registry: str | None = None,
 ) -> gym.Env:
     """The env ``method`` sees on ``env_id``; ``shaped=False`` drops the PBRS term."""
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {list(METHODS)}")
+    if method not in ARMS:
+        raise ValueError(f"unknown method {method!r}; choose from {list(ARMS)}")
     kwargs: dict[str, Any] = {}
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = max_episode_steps

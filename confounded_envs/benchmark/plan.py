@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from confounded_envs.benchmark.config import METHODS, SHAPING_METHODS, RunConfig
+from confounded_envs.benchmark.config import ARMS, SHAPING_METHODS, RunConfig
 from confounded_envs.benchmark.envs import env_key, make_env
 
 __all__ = ["plan_jobs", "preflight"]
@@ -29,8 +29,8 @@ def plan_jobs(
     jobs, seen = [], set()
     for env_id in envs:
         for method in methods:
-            if method not in METHODS:
-                raise ValueError(f"unknown method {method!r}; choose from {list(METHODS)}")
+            if method not in ARMS:
+                raise ValueError(f"unknown method {method!r}; choose from {list(ARMS)}")
             for seed in seeds:
                 key = (env_key(env_id, method), method, seed)
                 if key not in seen:

@@ -50,7 +50,7 @@ CAUSAL = [e for e, m in ENTRIES if m == "causal"]
 def test_causal_potential_upper_bounds_the_data_return_to_go(env_id):
     data = _sample_for(env_id)
     if data is None:
-        pytest.fail(f"no committed data sample for {env_id}: run benchmarks/make_test_sample.py")
+        pytest.fail(f"no committed data sample for {env_id}: run scripts/make_test_sample.py")
     ckpt = load_checkpoint(package_registry().checkpoints[(env_id, "causal")].path)
     meta = ckpt.metadata
     mask = Mask.create(meta.mask, obs_dim=meta.base_obs_dim)

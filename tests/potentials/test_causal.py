@@ -25,9 +25,13 @@ def _arrays(n=600, d=4, a=2, seed=0) -> OfflineArrays:
     trunc = np.zeros(n, bool)
     trunc[49::100] = True
     return OfflineArrays(
-        s=s, x=x, y=(s[:, 0] + x[:, 0]).astype(np.float32),
+        s=s,
+        x=x,
+        y=(s[:, 0] + x[:, 0]).astype(np.float32),
         s_next=(s + 0.1 * rng.standard_normal((n, d))).astype(np.float32),
-        terminated=term, truncated=trunc, episode=np.arange(n) // 50,
+        terminated=term,
+        truncated=trunc,
+        episode=np.arange(n) // 50,
     )
 
 
@@ -81,24 +85,46 @@ def test_target_formula_on_known_numbers():
 def test_phase2_lands_on_the_exact_behaviour_form_bound(tmp_path):
     """With exact propensities and every state as an alternative, phase 2 is the sample
     version of the exact solver's behaviour-form backup and must converge to it."""
-    torch.set_num_threads(2)
     gamma = 0.9
     cmdp = exact.FiniteCMDP.random(n_states=5, n_actions=3, n_confounders=3, seed=0)
     d = exact.sample_transitions(cmdp, 20000, seed=0)
-    model = exact.estimate_model(d["s"], d["x"], d["y"], d["s_next"], cmdp.n_states,
-                                 cmdp.n_actions)
+    model = exact.estimate_model(d["s"], d["x"], d["y"], d["s_next"], cmdp.n_states, cmdp.n_actions)
     v_exact = exact.behaviour_bound(model, b=1.0, gamma=gamma)
     eye = torch.eye(cmdp.n_states)
     n = len(d["s"])
-    t = {"s": eye[d["s"]], "x": torch.zeros(n, 1), "y": torch.tensor(d["y"]).float(),
-         "s_next": eye[d["s_next"]], "terminated": torch.zeros(n, dtype=torch.bool),
-         "truncated": torch.zeros(n, dtype=torch.bool)}
-    prep = Prepared(p=torch.tensor(model.p_x[d["s"], d["x"]]).float(),
-                    s_alt=eye[None].expand(n, -1, -1), s_next=t["s_next"])
-    cfg = CausalConfig(gamma=gamma, value_epochs=40, batch_size=256, value_lr=1e-3, tau=0.05,
-                       target_update_every=1, hidden=64, value_layers=2, weight_decay=0.0)
-    v, _ = fit_value(t, prep, cfg, Trainer(tmp_path, {}, 0, progress=False), b=1.0,
-                     vmin=0.0, vmax=1 / (1 - gamma))
+    t = {
+        "s": eye[d["s"]],
+        "x": torch.zeros(n, 1),
+        "y": torch.tensor(d["y"]).float(),
+        "s_next": eye[d["s_next"]],
+        "terminated": torch.zeros(n, dtype=torch.bool),
+        "truncated": torch.zeros(n, dtype=torch.bool),
+    }
+    prep = Prepared(
+        p=torch.tensor(model.p_x[d["s"], d["x"]]).float(),
+        s_alt=eye[None].expand(n, -1, -1),
+        s_next=t["s_next"],
+    )
+    cfg = CausalConfig(
+        gamma=gamma,
+        value_epochs=40,
+        batch_size=256,
+        value_lr=1e-3,
+        tau=0.05,
+        target_update_every=1,
+        hidden=64,
+        value_layers=2,
+        weight_decay=0.0,
+    )
+    v, _ = fit_value(
+        t,
+        prep,
+        cfg,
+        Trainer(tmp_path, {}, 0, progress=False),
+        b=1.0,
+        vmin=0.0,
+        vmax=1 / (1 - gamma),
+    )
     with torch.no_grad():
         v_neural = v(eye).min(0).values.numpy()
     np.testing.assert_allclose(v_neural, v_exact, atol=0.15)  # scale b/(1-gamma) = 10
@@ -127,7 +153,6 @@ def _kill_at(monkeypatch, epoch_to_fail):
 
 
 def test_killed_fit_resumes_to_identical_weights(tmp_path, monkeypatch):
-    torch.set_num_threads(1)
     cfg = CausalConfig(model_epochs=2, value_epochs=4, **SMALL)
     ref = fit_causal(_arrays(), cfg, tmp_path / "ref", progress=False)
     _kill_at(monkeypatch, 2)
@@ -146,15 +171,20 @@ def test_other_config_in_same_run_dir_is_refused(tmp_path):
     cfg = CausalConfig(model_epochs=1, value_epochs=1, **SMALL)
     fit_causal(_arrays(), cfg, tmp_path, progress=False)
     with pytest.raises(ConfigMismatch, match="another configuration"):
-        fit_causal(_arrays(), CausalConfig(model_epochs=1, value_epochs=1, tau=0.01, **SMALL),
-                   tmp_path, progress=False)
+        fit_causal(
+            _arrays(),
+            CausalConfig(model_epochs=1, value_epochs=1, tau=0.01, **SMALL),
+            tmp_path,
+            progress=False,
+        )
 
 
 def test_fresh_and_precomputed_alternatives_both_train(tmp_path):
     cfg = dict(model_epochs=1, value_epochs=2, **SMALL)
     a = fit_causal(_arrays(), CausalConfig(**cfg), tmp_path / "a", progress=False)
-    b = fit_causal(_arrays(), CausalConfig(fresh_alternatives=True, **cfg), tmp_path / "b",
-                   progress=False)
+    b = fit_causal(
+        _arrays(), CausalConfig(fresh_alternatives=True, **cfg), tmp_path / "b", progress=False
+    )
     for out in (a, b):
         assert np.isfinite(out.history["phase2_value"][-1]["value_loss"])
         assert out.network["reduce"] == "min" and len(out.network["clip"]) == 2
@@ -179,19 +209,23 @@ def test_nan_loss_never_becomes_the_selected_state(tmp_path):
         return {"val": next(losses)}
 
     Trainer(tmp_path, {}, 0, progress=False).run(
-        Phase("p", 4, {"net": net}, {}, epoch, select={"net": "val"}))
+        Phase("p", 4, {"net": net}, {}, epoch, select={"net": "val"})
+    )
     assert net.weight.item() == 2.0  # the epoch with the lowest finite loss
 
 
 def test_more_value_epochs_continue_to_the_same_weights(tmp_path):
     cfg = dict(model_epochs=1, **SMALL)
-    ref = fit_causal(_arrays(), CausalConfig(value_epochs=3, **cfg), tmp_path / "ref",
-                     progress=False)
+    ref = fit_causal(
+        _arrays(), CausalConfig(value_epochs=3, **cfg), tmp_path / "ref", progress=False
+    )
     fit_causal(_arrays(), CausalConfig(value_epochs=1, **cfg), tmp_path / "grow", progress=False)
-    grown = fit_causal(_arrays(), CausalConfig(value_epochs=3, **cfg), tmp_path / "grow",
-                       progress=False)
+    grown = fit_causal(
+        _arrays(), CausalConfig(value_epochs=3, **cfg), tmp_path / "grow", progress=False
+    )
     for k, v in ref.tensors.items():
         np.testing.assert_array_equal(v, grown.tensors[k])
     with pytest.raises(ConfigMismatch, match="already holds 3 epochs"):
-        fit_causal(_arrays(), CausalConfig(value_epochs=2, **cfg), tmp_path / "grow",
-                   progress=False)
+        fit_causal(
+            _arrays(), CausalConfig(value_epochs=2, **cfg), tmp_path / "grow", progress=False
+        )

@@ -1,4 +1,4 @@
-"""potentials.collect and potentials.datasets: making, fetching and reporting datasets."""
+"""potentials.collect and potentials.minari_io: making, fetching and reporting datasets."""
 
 from __future__ import annotations
 
@@ -18,14 +18,14 @@ import pytest
 
 from potentials import collect
 from potentials.collect import CollectRefused, check_collectable, collect_sac, main
-from potentials.data import load_transitions
-from potentials.datasets import (
+from potentials.minari_io import (
     DatasetNotFoundError,
     DatasetUnreachableError,
     dataset_id,
     fetch_dataset,
     write_dataset,
 )
+from potentials.transitions import load_transitions
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -54,15 +54,21 @@ def test_cli_tiny_and_existing_dataset_is_kept(minari_tmp, capsys):
     assert main(["--task", "Hopper-v5", "--tiny", "--steps-per-level", "900"]) == 0
     assert "already exists" in capsys.readouterr().out
     assert minari.load_dataset("confounded/hopper/tiny-v0").total_steps == steps
-    assert main(["--task", "Hopper-v5", "--tiny", "--steps-per-level", "900",
-                 "--overwrite"]) == 0
+    assert main(["--task", "Hopper-v5", "--tiny", "--steps-per-level", "900", "--overwrite"]) == 0
     assert minari.load_dataset("confounded/hopper/tiny-v0").total_steps >= 900
 
 
 def test_sac_levels_stop_and_resume(minari_tmp, tmp_path):
-    kw = dict(levels=("simple", "expert"), budgets=(200, 400), steps_per_level=150,
-              out_dir=tmp_path / "work", checkpoint_every=100, learning_starts=50,
-              ref_episodes=3, progress=False)
+    kw = dict(
+        levels=("simple", "expert"),
+        budgets=(200, 400),
+        steps_per_level=150,
+        out_dir=tmp_path / "work",
+        checkpoint_every=100,
+        learning_starts=50,
+        ref_episodes=3,
+        progress=False,
+    )
     first = collect_sac("Hopper-v5", stop_after_steps=200, **kw)
     work = tmp_path / "work" / "Hopper-v5"
     state = json.loads((work / "state.json").read_text())
@@ -97,17 +103,42 @@ def test_sac_levels_stop_and_resume(minari_tmp, tmp_path):
 
 
 def test_killed_run_resumes_from_checkpoint(minari_tmp, tmp_path):
-    cmd = [sys.executable, "-m", "potentials.collect", "--task", "Hopper-v5", "--levels",
-           "simple,expert", "--budgets", "200,500", "--learning-starts", "50",
-           "--checkpoint-every", "100", "--steps-per-level", "100", "--ref-episodes", "2",
-           "--out-dir", str(tmp_path / "work"), "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "potentials.collect",
+        "--task",
+        "Hopper-v5",
+        "--levels",
+        "simple,expert",
+        "--budgets",
+        "200,500",
+        "--learning-starts",
+        "50",
+        "--checkpoint-every",
+        "100",
+        "--steps-per-level",
+        "100",
+        "--ref-episodes",
+        "2",
+        "--out-dir",
+        str(tmp_path / "work"),
+        "--no-progress",
+    ]
     env = {**os.environ, "MINARI_DATASETS_PATH": str(minari_tmp)}
     state = tmp_path / "work" / "Hopper-v5" / "state.json"
-    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, start_new_session=True)
+    proc = subprocess.Popen(
+        cmd,
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     deadline = time.time() + 60
-    while time.time() < deadline and not (state.is_file() and json.loads(
-            state.read_text())["timesteps"] >= 100):
+    while time.time() < deadline and not (
+        state.is_file() and json.loads(state.read_text())["timesteps"] >= 100
+    ):
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
@@ -188,20 +219,30 @@ def test_record_episodes_is_seeded_and_complete():
 
 def test_default_budgets_and_validation():
     assert collect.default_budgets(["simple", "medium", "expert"], 120_000) == [
-        10_000, 40_000, 120_000]
+        10_000,
+        40_000,
+        120_000,
+    ]
     assert collect.default_budgets(["a", "b"], 1000) == [500, 1000]
     with pytest.raises(ValueError, match="increasing"):
         collect_sac("Hopper-v5", levels=("simple", "expert"), budgets=(400, 200))
 
 
 def test_write_dataset_refuses_to_overwrite(minari_tmp):
-    ep = {"observations": np.zeros((3, 11)), "actions": np.zeros((2, 3)), "rewards": np.ones(2),
-          "terminations": [False, True], "truncations": [False, False]}
+    ep = {
+        "observations": np.zeros((3, 11)),
+        "actions": np.zeros((2, 3)),
+        "rewards": np.ones(2),
+        "terminations": [False, True],
+        "truncations": [False, False],
+    }
     write_dataset("confounded/hopper/x-v0", [ep], "Hopper-v5", algorithm_name="t", description="t")
     with pytest.raises(FileExistsError, match="overwrite"):
-        write_dataset("confounded/hopper/x-v0", [ep], "Hopper-v5", algorithm_name="t",
-                      description="t")
+        write_dataset(
+            "confounded/hopper/x-v0", [ep], "Hopper-v5", algorithm_name="t", description="t"
+        )
     bad = {**ep, "observations": np.zeros((2, 11))}
     with pytest.raises(ValueError, match="T\\+1"):
-        write_dataset("confounded/hopper/y-v0", [bad], "Hopper-v5", algorithm_name="t",
-                      description="t")
+        write_dataset(
+            "confounded/hopper/y-v0", [bad], "Hopper-v5", algorithm_name="t", description="t"
+        )

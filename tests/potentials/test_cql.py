@@ -10,10 +10,10 @@ import confounded_envs  # noqa: F401  (registers the confounded IDs)
 from confounded_envs.checkpoints import load_checkpoint
 from confounded_envs.potential import MLPPotential
 from potentials.cql import CQLConfig, action_noise, expected_q, fit_cql
-from potentials.data import transitions_from_arrays
 from potentials.export import write_checkpoint
 from potentials.normalisation import OfflineArrays, normalise
 from potentials.training import Trainer
+from potentials.transitions import transitions_from_arrays
 
 ENV = "ConfoundedHopper-v5-mask2"
 TINY = {"batch_size": 250, "hidden": 32, "critic_lr": 1e-3, "actor_lr": 1e-3}
@@ -22,13 +22,16 @@ TINY = {"batch_size": 250, "hidden": 32, "critic_lr": 1e-3, "actor_lr": 1e-3}
 def _hopper_episodes(n: int, T: int, seed: int = 0) -> list[dict]:
     """Random Hopper-shaped episodes (11-dim obs, 3-dim actions), some terminated."""
     rng = np.random.default_rng(seed)
-    return [{
-        "observations": rng.normal(2.0, 3.0, size=(T + 1, 11)),
-        "actions": rng.uniform(-1, 1, size=(T, 3)).astype(np.float32),
-        "rewards": rng.normal(1.0, 2.0, size=T),
-        "terminations": np.r_[np.zeros(T - 1, bool), k % 2 == 0],
-        "truncations": np.r_[np.zeros(T - 1, bool), k % 2 == 1],
-    } for k in range(n)]
+    return [
+        {
+            "observations": rng.normal(2.0, 3.0, size=(T + 1, 11)),
+            "actions": rng.uniform(-1, 1, size=(T, 3)).astype(np.float32),
+            "rewards": rng.normal(1.0, 2.0, size=T),
+            "terminations": np.r_[np.zeros(T - 1, bool), k % 2 == 0],
+            "truncations": np.r_[np.zeros(T - 1, bool), k % 2 == 1],
+        }
+        for k in range(n)
+    ]
 
 
 def _toy(n: int = 2000, seed: int = 0) -> tuple[OfflineArrays, np.ndarray]:
@@ -42,8 +45,12 @@ def _toy(n: int = 2000, seed: int = 0) -> tuple[OfflineArrays, np.ndarray]:
     trunc = np.zeros(n, bool)
     trunc[49::50] = True
     arrays = OfflineArrays(
-        s=s, x=x.astype(np.float32), y=(0.3 * s[:, 0]).astype(np.float32),
-        s_next=np.roll(s, -1, 0), terminated=np.zeros(n, bool), truncated=trunc,
+        s=s,
+        x=x.astype(np.float32),
+        y=(0.3 * s[:, 0]).astype(np.float32),
+        s_next=np.roll(s, -1, 0),
+        terminated=np.zeros(n, bool),
+        truncated=trunc,
         episode=np.repeat(np.arange(n // 50), 50),
     )
     return arrays, x.astype(np.float32)
@@ -54,10 +61,23 @@ def test_exported_potential_is_expected_twin_min_q_in_the_env_evaluator(tmp_path
     arrays, norm, scale = normalise(tr)
     cfg = CQLConfig(epochs=1, potential_samples=7, layers=2, **TINY)
     fit = fit_cql(arrays, cfg, tmp_path / "run", progress=False)
-    assert fit.network == {"heads": ["q0", "q1"], "reduce": "min", "actor": "actor",
-                           "action_noise": "action_noise", "log_std_bounds": [-5.0, 2.0]}
-    weights = write_checkpoint(tmp_path / "ckpt", method="cql", tr=tr, fit=fit, norm=norm,
-                               scale=scale, config=cfg, gamma=cfg.gamma)
+    assert fit.network == {
+        "heads": ["q0", "q1"],
+        "reduce": "min",
+        "actor": "actor",
+        "action_noise": "action_noise",
+        "log_std_bounds": [-5.0, 2.0],
+    }
+    weights = write_checkpoint(
+        tmp_path / "ckpt",
+        method="cql",
+        tr=tr,
+        fit=fit,
+        norm=norm,
+        scale=scale,
+        config=cfg,
+        gamma=cfg.gamma,
+    )
     pot = MLPPotential(load_checkpoint(weights, obs_dim=10, env_id=ENV))
     noise = action_noise(cfg, 3)
     assert noise.shape == (7, 3) and torch.equal(noise, fit.extras["noise"])

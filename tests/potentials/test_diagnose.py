@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from confounded_envs.registration import register_confounded
-from potentials.data import transitions_from_arrays
 from potentials.diagnose import (
     NOISE_DIM,
     TESTS,
@@ -20,6 +19,7 @@ from potentials.diagnose import (
     main,
     rcit,
 )
+from potentials.transitions import transitions_from_arrays
 
 CONFOUNDER, INERT = 2, 9
 
@@ -46,10 +46,15 @@ def _synthetic_episodes(n_episodes: int = 40, T: int = 50, seed: int = 0) -> lis
             nxt[INERT] = rng.normal()
             obs[t + 1] = nxt
         rewards = 2 * obs[:-1, CONFOUNDER] + 0.1 * actions[:, 0]
-        episodes.append({
-            "observations": obs, "actions": actions, "rewards": rewards,
-            "terminations": np.zeros(T, bool), "truncations": np.r_[np.zeros(T - 1, bool), True],
-        })
+        episodes.append(
+            {
+                "observations": obs,
+                "actions": actions,
+                "rewards": rewards,
+                "terminations": np.zeros(T, bool),
+                "truncations": np.r_[np.zeros(T - 1, bool), True],
+            }
+        )
     return episodes
 
 
@@ -134,8 +139,19 @@ def test_format_table_has_one_line_per_dim(rows):
 
 def test_cli_end_to_end(tiny_levels, tmp_path, capsys):
     out = tmp_path / "diag"
-    args = ["--task", "Hopper-v5", "--n", "300", "--dims", "1,2", "--out", str(out),
-            "--repeats", "1", "--no-progress"]
+    args = [
+        "--task",
+        "Hopper-v5",
+        "--n",
+        "300",
+        "--dims",
+        "1,2",
+        "--out",
+        str(out),
+        "--repeats",
+        "1",
+        "--no-progress",
+    ]
     for ds in tiny_levels:
         args += ["--dataset", ds]
     assert main(args) == 0

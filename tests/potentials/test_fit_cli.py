@@ -15,8 +15,18 @@ from potentials.fit import main, parse_args
 
 ID = "ConfoundedHopper-v5-mask2"
 TINY = {
-    "causal": ["--model-epochs", "1", "--value-epochs", "2", "--batch-size", "128",
-               "--hidden", "16", "--n-alternatives", "4"],
+    "causal": [
+        "--model-epochs",
+        "1",
+        "--value-epochs",
+        "2",
+        "--batch-size",
+        "128",
+        "--hidden",
+        "16",
+        "--n-alternatives",
+        "4",
+    ],
     "cql": ["--epochs", "2", "--batch-size", "128", "--hidden", "16"],
     "trex": ["--epochs", "2", "--n-pairs", "64", "--hidden", "16", "--snippet-length", "10"],
 }
@@ -24,8 +34,20 @@ TINY = {
 
 def _cmd(method, datasets, out, *extra, env=ID):
     ds = [a for d in datasets for a in ("--dataset", d)]
-    return ["--env", env, "--method", method, *ds, "--out", str(out), "--no-progress",
-            "--threads", "1", *TINY[method], *extra]
+    return [
+        "--env",
+        env,
+        "--method",
+        method,
+        *ds,
+        "--out",
+        str(out),
+        "--no-progress",
+        "--threads",
+        "1",
+        *TINY[method],
+        *extra,
+    ]
 
 
 @pytest.mark.parametrize("method", ["causal", "cql", "trex"])
@@ -39,8 +61,10 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
     assert meta["method"] == method and meta["datasets"] == tiny_levels
     assert meta["mask"] == [2] and meta["obs_dim"] == 10
     assert meta["hyperparameters"]["seed"] == 0
-    for env in (gym.make(ID, shaping=method, checkpoint_dir=out),
-                gym.make(ID, shaping=method, registry=reg)):
+    for env in (
+        gym.make(ID, shaping=method, checkpoint_dir=out),
+        gym.make(ID, shaping=method, registry=reg),
+    ):
         _, info = env.reset(seed=0)
         assert np.isfinite(info["potential"])
         _, r, *_, info = env.step(env.action_space.sample())

@@ -9,10 +9,10 @@ import torch
 import confounded_envs  # noqa: F401  (registers the confounded IDs)
 from confounded_envs.checkpoints import load_checkpoint
 from confounded_envs.potential import MLPPotential
-from potentials.data import transitions_from_arrays
 from potentials.export import write_checkpoint
 from potentials.normalisation import OfflineArrays, normalise
 from potentials.training import Trainer
+from potentials.transitions import transitions_from_arrays
 from potentials.trex import Episodes, TREXConfig, fit_trex, sample_pairs
 
 ENV = "ConfoundedHopper-v5-mask2"
@@ -27,9 +27,15 @@ def _ranked(n_eps: int = 40, seed: int = 0) -> OfflineArrays:
     s = rng.normal(size=(len(ep), 3)).astype(np.float32)
     s[:, 0] = c[ep] + 0.3 * rng.normal(size=len(ep))
     z = np.zeros(len(ep), bool)
-    return OfflineArrays(s=s, x=np.zeros((len(ep), 1), np.float32),
-                         y=(c[ep] / lens[ep]).astype(np.float32), s_next=s, terminated=z,
-                         truncated=z, episode=ep)
+    return OfflineArrays(
+        s=s,
+        x=np.zeros((len(ep), 1), np.float32),
+        y=(c[ep] / lens[ep]).astype(np.float32),
+        s_next=s,
+        terminated=z,
+        truncated=z,
+        episode=ep,
+    )
 
 
 def test_snippet_pairs_follow_the_trex_rules():
@@ -60,20 +66,31 @@ def test_snippet_pairs_follow_the_trex_rules():
 
 def test_exported_potential_is_standardised_reward_in_the_env_evaluator(tmp_path):
     rng = np.random.default_rng(1)
-    episodes = [{
-        "observations": rng.normal(1.0, 2.0, size=(T + 1, 11)),
-        "actions": rng.uniform(-1, 1, size=(T, 3)).astype(np.float32),
-        "rewards": rng.normal(k / 4, 1.0, size=T),
-        "terminations": np.r_[np.zeros(T - 1, bool), True],
-        "truncations": np.zeros(T, bool),
-    } for k, T in enumerate([30, 60, 45, 80, 25, 70, 55, 40])]
+    episodes = [
+        {
+            "observations": rng.normal(1.0, 2.0, size=(T + 1, 11)),
+            "actions": rng.uniform(-1, 1, size=(T, 3)).astype(np.float32),
+            "rewards": rng.normal(k / 4, 1.0, size=T),
+            "terminations": np.r_[np.zeros(T - 1, bool), True],
+            "truncations": np.zeros(T, bool),
+        }
+        for k, T in enumerate([30, 60, 45, 80, 25, 70, 55, 40])
+    ]
     tr = transitions_from_arrays(episodes, ENV)
     arrays, norm, scale = normalise(tr)
     cfg = TREXConfig(epochs=1, **TINY)
     fit = fit_trex(arrays, cfg, tmp_path / "run", progress=False)
     assert fit.network == {"heads": ["r0"], "reduce": "mean"}
-    weights = write_checkpoint(tmp_path / "ckpt", method="trex", tr=tr, fit=fit, norm=norm,
-                               scale=scale, config=cfg, gamma=0.99)
+    weights = write_checkpoint(
+        tmp_path / "ckpt",
+        method="trex",
+        tr=tr,
+        fit=fit,
+        norm=norm,
+        scale=scale,
+        config=cfg,
+        gamma=0.99,
+    )
     pot = MLPPotential(load_checkpoint(weights, obs_dim=10, env_id=ENV))
     with torch.no_grad():
         r = fit.extras["reward"](torch.as_tensor(norm(tr.obs)))[0].numpy()

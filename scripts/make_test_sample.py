@@ -1,6 +1,6 @@
 """A small, committed sample of a task's offline data for the checkpoint tests.
 
-    MINARI_DATASETS_PATH=data/minari python benchmarks/make_test_sample.py --task Hopper-v5
+    MINARI_DATASETS_PATH=data/minari python scripts/make_test_sample.py --task Hopper-v5
 
 Writes ``tests/data/<name>_sample.npz``: 5000 seeded rows of the pooled simple, medium
 and expert datasets, with the full observation, the raw discounted return-to-go
@@ -18,7 +18,7 @@ import numpy as np
 
 import confounded_envs
 from confounded_envs.registry import package_registry
-from potentials.data import load_transitions
+from potentials.transitions import load_transitions
 
 
 def main() -> None:
@@ -39,9 +39,15 @@ def main() -> None:
     remaining = np.repeat(ends, np.diff(np.r_[-1, ends])) - np.arange(len(tr)) + 1
     rows = np.random.default_rng(0).choice(len(tr), size=args.n, replace=False)
     out = Path(__file__).resolve().parents[1] / "tests" / "data" / f"{task.name}_sample.npz"
-    np.savez_compressed(out, obs=full[rows], rtg=rtg[rows], remaining=remaining[rows],
-                        dataset_index=tr.dataset_index[rows], gamma=args.gamma,
-                        datasets=np.array(ids))
+    np.savez_compressed(
+        out,
+        obs=full[rows],
+        rtg=rtg[rows],
+        remaining=remaining[rows],
+        dataset_index=tr.dataset_index[rows],
+        gamma=args.gamma,
+        datasets=np.array(ids),
+    )
     print(f"wrote {out} ({out.stat().st_size // 1024} KiB)")
 
 

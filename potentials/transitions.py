@@ -8,7 +8,7 @@ visible part is exactly what the agent sees online and the hidden part is kept
 for diagnostics.
 
 Example:
-    >>> from potentials.data import load_transitions
+    >>> from potentials.transitions import load_transitions
     >>> tr = load_transitions(["confounded/hopper/simple-v0",
     ...                        "confounded/hopper/expert-v0"], "ConfoundedHopper-v5-mask2")
     >>> tr.obs.shape[1], tr.hidden_obs.shape[1]       # 10 visible, 1 hidden
@@ -26,8 +26,8 @@ import numpy as np
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs)
 from confounded_envs.masks import Mask
-from confounded_envs.registry import package_registry
-from potentials.datasets import episode_field, fetch_dataset
+from confounded_envs.registry import package_registry, parse_confounded_id
+from potentials.minari_io import episode_field, fetch_dataset
 
 __all__ = [
     "Transitions",
@@ -68,8 +68,17 @@ class Transitions:
 
     def __post_init__(self):
         n = len(self.rewards)
-        fields = ("obs", "actions", "next_obs", "terminated", "truncated", "episode",
-                  "hidden_obs", "next_hidden_obs", "dataset_index")
+        fields = (
+            "obs",
+            "actions",
+            "next_obs",
+            "terminated",
+            "truncated",
+            "episode",
+            "hidden_obs",
+            "next_hidden_obs",
+            "dataset_index",
+        )
         for name in fields:
             if (m := len(getattr(self, name))) != n:
                 raise ValueError(f"Transitions.{name} has {m} rows, not {n}.")
@@ -139,16 +148,14 @@ def resolve_env(env_id: str) -> EnvInfo:
         "(e.g. register_confounded('Hopper-v5', mask=[2]) -> 'ConfoundedHopper-v5-mask2'); "
         f"registered: {', '.join(confounded_envs.registered_ids()[:4])}, ..."
     )
-    try:
-        spec = gym.spec(env_id)
-    except gym.error.Error:
-        raise ValueError(f"unknown env ID {env_id!r}. {how}") from None
-    kwargs = spec.kwargs or {}
-    if "base_id" not in kwargs or "mask" not in kwargs:
+    if env_id not in gym.registry:
+        raise ValueError(f"unknown env ID {env_id!r}. {how}")
+    parsed = parse_confounded_id(env_id)
+    if parsed is None:
         raise ValueError(
             f"{env_id!r} is not a confounded env ID (no base_id/mask in its spec). {how}"
         )
-    base_id = kwargs["base_id"]
+    base_id, mask = parsed
     task = package_registry().task(base_id)
     if task is not None:
         obs_dim = task.obs_dim
@@ -162,7 +169,7 @@ def resolve_env(env_id: str) -> EnvInfo:
     return EnvInfo(
         env_id=env_id,
         base_id=base_id,
-        mask=Mask.create(kwargs["mask"], obs_dim),
+        mask=Mask.create(mask, obs_dim),
         action_low=np.asarray(space.low, dtype=np.float32),
         action_high=np.asarray(space.high, dtype=np.float32),
     )
@@ -208,9 +215,7 @@ def _episode_arrays(ep: Any, name: str, i: int, info: EnvInfo) -> dict[str, np.n
     return {"obs": obs, "actions": actions, "rewards": rewards, "term": term, "trunc": trunc}
 
 
-def _build(
-    groups: Sequence[tuple[str, Iterable[Any]]], info: EnvInfo
-) -> Transitions:
+def _build(groups: Sequence[tuple[str, Iterable[Any]]], info: EnvInfo) -> Transitions:
     cols: dict[str, list[np.ndarray]] = {
         k: [] for k in ("obs", "next", "actions", "rewards", "term", "trunc", "ep", "ds")
     }
@@ -270,7 +275,7 @@ def load_transitions(
         download: try Minari's remote for datasets that are not local.
 
     Raises:
-        potentials.datasets.DatasetNotFoundError: a dataset is not local (message: the
+        potentials.minari_io.DatasetNotFoundError: a dataset is not local (message: the
             directory searched and the ``python -m potentials.collect`` command).
         ValueError: unknown env ID; a dataset whose observation (or action) size is not
             the base task's; NaN/inf in observations, actions or rewards.

@@ -1,4 +1,4 @@
-"""potentials.data: the one data path (Minari -> masked transitions)."""
+"""potentials.transitions: the one data path (Minari -> masked transitions)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,13 @@ import numpy as np
 import pytest
 
 import confounded_envs  # noqa: F401
-from potentials.data import Transitions, load_transitions, resolve_env, transitions_from_arrays
-from potentials.datasets import DatasetNotFoundError, write_dataset
+from potentials.minari_io import DatasetNotFoundError, write_dataset
+from potentials.transitions import (
+    Transitions,
+    load_transitions,
+    resolve_env,
+    transitions_from_arrays,
+)
 
 ENV = "ConfoundedHopper-v5-mask5_6"
 

@@ -1,12 +1,12 @@
 """Fit the packaged potentials and register them in the package's ``registry.yaml``.
 
-    python benchmarks/pretrain_potentials.py --env ConfoundedHopper-v5-mask2 \\
+    python scripts/pretrain_potentials.py --env ConfoundedHopper-v5-mask2 \\
         --methods causal,cql,trex [--budget small] [--register]
 
 For each (env, method) this runs ``python -m potentials.fit`` on the pooled
 ``simple``, ``medium`` and ``expert`` datasets of the task (made by
 ``potentials.collect``, found under ``MINARI_DATASETS_PATH``), writing into
-``confounded_envs/checkpoints/``; ``--register`` then rewrites the
+``confounded_envs/pretrained/``; ``--register`` then rewrites the
 ``checkpoints:`` section of the top-level ``registry.yaml`` with every
 checkpoint found there (path relative to the package, sha256 of both files)
 and ``docs/checkpoints.md``. Budgets smaller than the paper's are recorded in
@@ -27,7 +27,7 @@ from confounded_envs.registry import PACKAGE_DIR, package_registry
 from potentials import checkpoint_report, fit
 
 ROOT = PACKAGE_DIR.parent
-OUT = PACKAGE_DIR / "checkpoints"
+OUT = PACKAGE_DIR / "pretrained"
 
 # Epoch budgets these 2-core machines afford (the paper: causal 50 + 200, CQL ~1M steps).
 # NOTE: with ~300k transitions, 40 epochs are ~12k gradient steps, against the paper's
@@ -39,8 +39,17 @@ OUT = PACKAGE_DIR / "checkpoints"
 # checkpoint's hyperparameters.
 BUDGETS = {
     "small": {
-        "causal": ["--model-epochs", "10", "--value-epochs", "40", "--bf16-targets",
-                   "--tau", "0.05", "--target-update-every", "1"],
+        "causal": [
+            "--model-epochs",
+            "10",
+            "--value-epochs",
+            "40",
+            "--bf16-targets",
+            "--tau",
+            "0.05",
+            "--target-update-every",
+            "1",
+        ],
         "cql": ["--epochs", "10"],
         "trex": ["--epochs", "20"],
     },
@@ -49,8 +58,17 @@ BUDGETS = {
     # keep the bound; CQL gets one pass over the data (~300 gradient steps), a weak
     # baseline: refit with --budget small or paper before relying on it.
     "fast": {
-        "causal": ["--model-epochs", "6", "--value-epochs", "12", "--bf16-targets",
-                   "--tau", "0.05", "--target-update-every", "1"],
+        "causal": [
+            "--model-epochs",
+            "6",
+            "--value-epochs",
+            "12",
+            "--bf16-targets",
+            "--tau",
+            "0.05",
+            "--target-update-every",
+            "1",
+        ],
         "cql": ["--epochs", "1"],
         "trex": ["--epochs", "20"],
     },
@@ -79,9 +97,19 @@ def datasets_for(env_id: str) -> list[str]:
 
 def fit_one(env_id: str, method: str, budget: str, threads: int) -> None:
     ds = [a for d in datasets_for(env_id) for a in ("--dataset", d)]
-    argv = ["--env", env_id, "--method", method, *ds, "--out", str(OUT.relative_to(ROOT)),
-            "--threads", str(threads), *BUDGETS[budget][method],
-            *TASK_ARGS.get((base_of(env_id), method), [])]
+    argv = [
+        "--env",
+        env_id,
+        "--method",
+        method,
+        *ds,
+        "--out",
+        str(OUT.relative_to(ROOT)),
+        "--threads",
+        str(threads),
+        *BUDGETS[budget][method],
+        *TASK_ARGS.get((base_of(env_id), method), []),
+    ]
     print("python -m potentials.fit " + " ".join(argv), flush=True)
     fit.main(argv)
 
@@ -98,8 +126,9 @@ def write_registry_section(registry: Path = ROOT / "registry.yaml") -> dict:
         }
     text = registry.read_text()
     head = text[: text.index("\ncheckpoints:")]
-    body = yaml.safe_dump({"checkpoints": entries}, sort_keys=True) if entries else \
-        "checkpoints: {}\n"
+    body = (
+        yaml.safe_dump({"checkpoints": entries}, sort_keys=True) if entries else "checkpoints: {}\n"
+    )
     registry.write_text(head + "\n" + body)
     return entries
 
