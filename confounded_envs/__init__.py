@@ -14,6 +14,7 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
 from confounded_envs.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from confounded_envs.errors import UserError
 from confounded_envs.masks import Mask, validate_mask
 from confounded_envs.potential import FunctionPotential, MLPPotential
 from confounded_envs.registration import (
@@ -22,8 +23,15 @@ from confounded_envs.registration import (
     register_confounded,
     registered_ids,
 )
-from confounded_envs.registry import SHAPING_METHODS, confounded_id, parse_confounded_id
+from confounded_envs.registry import (
+    SHAPING_METHODS,
+    CheckpointNotFoundError,
+    RegistryError,
+    confounded_id,
+    parse_confounded_id,
+)
 from confounded_envs.wrappers import MaskObservation, PotentialShapedReward
+from confounded_envs.wrappers.shaping import NonFinitePotentialError
 from confounded_envs.wrappers.vector import VectorMaskObservation, VectorPotentialShapedReward
 
 try:
@@ -37,11 +45,15 @@ __all__ = [
     "ENV_IDS",
     "SHAPING_METHODS",
     "CheckpointError",
+    "CheckpointNotFoundError",
     "FunctionPotential",
     "MLPPotential",
     "Mask",
     "MaskObservation",
+    "NonFinitePotentialError",
     "PotentialShapedReward",
+    "RegistryError",
+    "UserError",
     "VectorMaskObservation",
     "VectorPotentialShapedReward",
     "confounded_id",

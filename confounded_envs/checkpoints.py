@@ -16,12 +16,15 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import MISSING, asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from confounded_envs.errors import UserError
 
 __all__ = [
     "CheckpointError",
@@ -31,12 +34,13 @@ __all__ = [
     "save_checkpoint",
     "load_checkpoint",
     "sha256_file",
+    "validate_metadata",
 ]
 
 FORMAT = "confounded-envs-potential/1"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(UserError):
     """A checkpoint is missing, corrupted, or does not fit the environment."""
 
 
@@ -69,22 +73,96 @@ class CheckpointMetadata:
     format: str = FORMAT
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str) -> CheckpointMetadata:
+    def from_dict(cls, data: Any, source: str) -> CheckpointMetadata:
+        """Build from a parsed JSON document, after :func:`validate_metadata`."""
+        validate_metadata(data, source)
         known = set(cls.__dataclass_fields__)
-        required = [
-            k
-            for k, f in cls.__dataclass_fields__.items()
-            if f.default is MISSING and f.default_factory is MISSING
-        ]
-        missing = [k for k in required if k not in data]
-        if missing:
-            raise CheckpointError(f"checkpoint metadata {source} lacks fields {missing}.")
-        if data.get("format", FORMAT) != FORMAT:
-            raise CheckpointError(
-                f"checkpoint {source} has format {data.get('format')!r}; "
-                f"this version reads {FORMAT!r}."
-            )
         return cls(**{k: v for k, v in data.items() if k in known})
+
+
+def _required_fields() -> list[str]:
+    fields = CheckpointMetadata.__dataclass_fields__
+    return [k for k, f in fields.items() if f.default is MISSING and f.default_factory is MISSING]
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_vector(data: dict[str, Any], key: str, source: str, positive: bool) -> None:
+    """``obs_mean``/``obs_std``: ``obs_dim`` finite numbers (and > 0 for a scale)."""
+    v, n = data[key], data["obs_dim"]
+    if not isinstance(v, list) or not all(_is_number(x) for x in v):
+        raise CheckpointError(f"{source}: field {key} must be a list of numbers, got {v!r:.80}.")
+    if len(v) != n:
+        raise CheckpointError(
+            f"{source}: field {key} has {len(v)} entries but obs_dim is {n}; "
+            "the metadata is inconsistent (re-fit or repair the file)."
+        )
+    bad = [i for i, x in enumerate(v) if not math.isfinite(x) or (positive and x <= 0)]
+    if bad:
+        need = "finite and > 0" if positive else "finite"
+        raise CheckpointError(
+            f"{source}: field {key} must be {need}, but entries {bad[:10]} are "
+            f"{[v[i] for i in bad[:10]]}; they would make every potential NaN or inf "
+            "(a constant dim in the training data: re-fit with a floor on the std)."
+        )
+
+
+def _check_reward_normalisation(rn: Any, source: str) -> None:
+    if not isinstance(rn, dict):
+        raise CheckpointError(f"{source}: field reward_normalisation must be an object.")
+    for k, x in rn.items():
+        if isinstance(x, str):  # e.g. "kind": "standardise"
+            continue
+        if not _is_number(x) or not math.isfinite(x) or (k in ("std", "scale") and x == 0):
+            raise CheckpointError(
+                f"{source}: field reward_normalisation.{k} is {x!r}; it must be a finite "
+                "number (and non-zero for std/scale)."
+            )
+
+
+def validate_metadata(data: Any, source: str) -> None:
+    """Check a checkpoint's metadata document (the one structure validator for it).
+
+    Raises:
+        CheckpointError: naming ``source`` and the first field that is wrong.
+    """
+    if not isinstance(data, dict):
+        raise CheckpointError(
+            f"{source}: checkpoint metadata must be a JSON object, got {type(data).__name__}."
+        )
+    missing = [k for k in _required_fields() if k not in data]
+    if missing:
+        raise CheckpointError(f"checkpoint metadata {source} lacks fields {missing}.")
+    if data.get("format", FORMAT) != FORMAT:
+        raise CheckpointError(
+            f"checkpoint {source} has format {data.get('format')!r}; this version reads {FORMAT!r}."
+        )
+    for key in ("method", "env_id", "base_id"):
+        if not isinstance(data[key], str):
+            raise CheckpointError(f"{source}: field {key} must be a string, got {data[key]!r}.")
+    for key in ("obs_dim", "base_obs_dim"):
+        if not _is_int(data[key]) or data[key] <= 0:
+            raise CheckpointError(
+                f"{source}: field {key} must be a positive integer, got {data[key]!r}."
+            )
+    if not isinstance(data["mask"], list) or not all(_is_int(d) for d in data["mask"]):
+        raise CheckpointError(f"{source}: field mask must be a list of integers.")
+    net = data["network"]
+    if not isinstance(net, dict) or not isinstance(net.get("heads"), list) or not net["heads"]:
+        raise CheckpointError(
+            f"{source}: field network must be an object with a non-empty 'heads' list."
+        )
+    _check_vector(data, "obs_mean", source, positive=False)
+    _check_vector(data, "obs_std", source, positive=True)
+    _check_reward_normalisation(data["reward_normalisation"], source)
+    if not _is_number(data["gamma"]) or not 0 <= data["gamma"] <= 1:
+        raise CheckpointError(f"{source}: field gamma must be in [0, 1], got {data['gamma']!r}.")
 
 
 @dataclass
@@ -94,6 +172,8 @@ class Checkpoint:
     tensors: dict[str, np.ndarray]
     metadata: CheckpointMetadata
     path: Path
+    # The weights' sha256 as loaded (and verified): the one record of which file shaped.
+    sha256: str = ""
 
 
 def checkpoint_paths(path: str | Path) -> tuple[Path, Path]:
@@ -155,8 +235,6 @@ def load_checkpoint(
     Raises:
         CheckpointError: naming the file and what does not match.
     """
-    from safetensors.numpy import load_file
-
     weights, meta = checkpoint_paths(path)
     for p in (weights, meta):
         if not p.is_file():
@@ -174,7 +252,7 @@ def load_checkpoint(
         raise CheckpointError(
             f"sha256 of {meta} is {m} but the registry expects {metadata_sha256}."
         )
-    metadata = CheckpointMetadata.from_dict(json.loads(meta.read_text()), str(meta))
+    metadata = CheckpointMetadata.from_dict(_read_json(meta), str(meta))
     if metadata.weights_sha256 and metadata.weights_sha256 != actual:
         raise CheckpointError(
             f"{weights} does not match the weights_sha256 recorded in {meta}: the pair is "
@@ -189,4 +267,33 @@ def load_checkpoint(
     if env_id is not None and metadata.env_id != env_id:
         # Same size but another env/mask: applying it would be silently wrong.
         raise CheckpointError(f"checkpoint {weights} was made for {metadata.env_id}, not {env_id}.")
-    return Checkpoint(tensors=load_file(str(weights)), metadata=metadata, path=weights)
+    return Checkpoint(
+        tensors=_read_weights(weights), metadata=metadata, path=weights, sha256=actual
+    )
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise CheckpointError(
+            f"{path} is not valid JSON (line {e.lineno}, column {e.colno}: {e.msg}); "
+            "restore it or re-fit the checkpoint."
+        ) from None
+
+
+def _read_weights(path: Path) -> dict[str, np.ndarray]:
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    try:
+        tensors = load_file(str(path))
+    except SafetensorError as e:
+        raise CheckpointError(
+            f"{path} is not a readable safetensors file ({e}); restore it or re-fit it."
+        ) from None
+    for name, t in tensors.items():
+        # A NaN weight would only surface as a NaN reward, steps later.
+        if not np.isfinite(t).all():
+            raise CheckpointError(f"{path}: tensor {name!r} holds NaN or inf values.")
+    return tensors

@@ -9,12 +9,13 @@ the env's hot path; single rows through a compiled kernel, see ``_kernels``);
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol
+from pathlib import Path
+from typing import Protocol, cast
 
 import numpy as np
 
 from confounded_envs import _kernels
-from confounded_envs.checkpoints import Checkpoint
+from confounded_envs.checkpoints import Checkpoint, CheckpointError, CheckpointMetadata
 
 __all__ = ["Potential", "MLPPotential", "FunctionPotential", "as_potential"]
 
@@ -151,17 +152,36 @@ class MLPPotential:
 
     Observations are normalised with the checkpoint's ``obs_mean``/``obs_std``.
 
+    The potential keeps its provenance: ``source`` (the weights file), ``sha256``
+    (the hash it was verified against on load) and ``metadata``, so what shaped a run
+    is read from the potential itself, never looked up again.
+
     Example:
         >>> pot = MLPPotential(load_checkpoint("causal.safetensors"))  # doctest: +SKIP
         >>> pot(obs_batch).shape  # doctest: +SKIP
         (8,)
+        >>> pot.source.name, pot.metadata.method  # doctest: +SKIP
+        ('causal.safetensors', 'causal')
     """
 
     batched = True
 
     def __init__(self, ckpt: Checkpoint):
         meta, t, net = ckpt.metadata, ckpt.tensors, ckpt.metadata.network
+        self.source: Path = ckpt.path
+        self.sha256: str = ckpt.sha256
+        self.metadata: CheckpointMetadata = meta
         self.obs_dim = meta.obs_dim
+        try:
+            self._build(meta, t, net)
+        except (ValueError, KeyError, IndexError) as e:
+            # A tensor missing or misshapen for the network spec: name the file, not numpy.
+            raise CheckpointError(
+                f"{ckpt.path}: its tensors do not form the network its metadata describes "
+                f"({type(e).__name__}: {e}); restore the pair or re-fit it."
+            ) from None
+
+    def _build(self, meta: CheckpointMetadata, t: dict[str, np.ndarray], net: dict) -> None:
         mean = np.asarray(meta.obs_mean, dtype=np.float64)
         inv_std = 1.0 / np.asarray(meta.obs_std, dtype=np.float64)
         heads = [_layers(t, h) for h in net["heads"]]
@@ -199,6 +219,7 @@ class MLPPotential:
         return v
 
     def _expected_q(self, obs: np.ndarray) -> np.ndarray:
+        assert self.actor is not None  # only called for actor-critic checkpoints
         x = (obs.astype(np.float32) - self.mean) * self.inv_std
         for w, b in self.actor[:-1]:
             x = np.maximum(x @ w + b, 0.0)
@@ -218,7 +239,7 @@ def as_potential(obj: Potential | Callable[[np.ndarray], float] | Checkpoint) ->
     if isinstance(obj, Checkpoint):
         return MLPPotential(obj)
     if getattr(obj, "batched", False):
-        return obj
+        return cast(Potential, obj)
     if callable(obj):
-        return FunctionPotential(obj)
+        return FunctionPotential(cast(Callable[[np.ndarray], float], obj))
     raise TypeError(f"cannot use {type(obj).__name__} as a potential")

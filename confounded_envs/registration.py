@@ -25,6 +25,7 @@ import numpy as np
 from gymnasium.envs.registration import load_env_creator
 
 from confounded_envs.checkpoints import Checkpoint, load_checkpoint
+from confounded_envs.errors import UserError
 from confounded_envs.masks import validate_mask
 from confounded_envs.potential import MLPPotential, Potential, as_potential
 from confounded_envs.registry import (
@@ -37,6 +38,8 @@ from confounded_envs.registry import (
     package_registry,
 )
 from confounded_envs.wrappers import MaskObservation, PotentialShapedReward
+from confounded_envs.wrappers.mask_observation import box_1d
+from confounded_envs.wrappers.shaping import check_pbrs_args
 from confounded_envs.wrappers.vector import VectorPotentialShapedReward
 
 __all__ = [
@@ -62,7 +65,11 @@ def _base_creator(base_id: str, requires: str | None) -> tuple[Callable[..., gym
                 f"{base_id} needs the package {requires!r}: pip install 'confounded-envs[adroit]'"
             ) from e
     spec = gym.spec(base_id)
-    return load_env_creator(spec.entry_point), dict(spec.kwargs)
+    entry_point = spec.entry_point
+    if entry_point is None:
+        raise UserError(f"{base_id} is registered without an entry point; it cannot be built.")
+    creator = load_env_creator(entry_point) if isinstance(entry_point, str) else entry_point
+    return creator, dict(spec.kwargs)
 
 
 def _task(base_id: str) -> TaskEntry | None:
@@ -80,7 +87,7 @@ def resolve_shaping(
     """Turn ``shaping=`` into a potential and the method name it stands for.
 
     Raises:
-        ValueError: unknown method name, or no checkpoint for (env, method); the
+        UserError: unknown method name, or no checkpoint for (env, method); the
             message names the ``potentials.fit`` command that would make one.
     """
     if shaping is None or (isinstance(shaping, str) and shaping.lower() == "none"):
@@ -89,7 +96,7 @@ def resolve_shaping(
         return MLPPotential(shaping), shaping.metadata.method
     if not isinstance(shaping, (str, Path)):
         if not callable(shaping):
-            raise ValueError(
+            raise UserError(
                 f"shaping must be None, a method name, a path or a callable, got {shaping!r}"
             )
         return as_potential(shaping), None
@@ -101,7 +108,7 @@ def resolve_shaping(
                 f"{e} Make one with\n  {fit_command(env_id, shaping, _task(base_id))}"
             ) from None
         if entry is None:
-            raise ValueError(
+            raise CheckpointNotFoundError(
                 f"no {shaping!r} potential is registered for {env_id}. Make one with\n  "
                 f"{fit_command(env_id, shaping, _task(base_id))}\nor pass shaping=PATH to a "
                 "checkpoint, registry=FILE or checkpoint_dir=DIR."
@@ -118,7 +125,7 @@ def resolve_shaping(
     if path.suffix in (".safetensors", ".json") or path.exists():
         ckpt = load_checkpoint(path, obs_dim=obs_dim, env_id=env_id)
         return MLPPotential(ckpt), ckpt.metadata.method
-    raise ValueError(
+    raise UserError(
         f"unknown shaping {shaping!r}: use None, one of {list(SHAPING_METHODS)}, a path to a "
         ".safetensors checkpoint, or a callable obs -> float."
     )
@@ -142,13 +149,28 @@ def _masked_env(base_id: str, mask: Iterable[int], base_kwargs: dict[str, Any]) 
 
 
 def _shape(
-    env, wrapper, obs_dim, env_id, base_id, shaping, beta, gamma_pbrs, registry, checkpoint_dir
-):
+    env: Any,
+    wrapper: type[PotentialShapedReward] | type[VectorPotentialShapedReward],
+    obs_dim: int,
+    env_id: str,
+    base_id: str,
+    shaping: Shaping,
+    beta: float | None,
+    gamma_pbrs: float,
+    registry: str | Path | None,
+    checkpoint_dir: str | Path | None,
+) -> Any:
     """Wrap ``env`` in the (single or vector) shaping wrapper, or return it unshaped."""
     potential, method = resolve_shaping(shaping, env_id, base_id, obs_dim, registry, checkpoint_dir)
     if potential is None:
         return env
-    return wrapper(env, potential, beta=_beta(beta, method, base_id), gamma=gamma_pbrs)
+    b = _beta(beta, method, base_id)
+    return wrapper(env, potential, beta=b, gamma=gamma_pbrs, env_id=env_id)
+
+
+def _check_args(beta: float | None, gamma_pbrs: float) -> None:
+    """Range-check the PBRS arguments before building anything, shaped or not."""
+    check_pbrs_args(0.0 if beta is None else beta, gamma_pbrs)
 
 
 def make_confounded(
@@ -173,11 +195,12 @@ def make_confounded(
         registry, checkpoint_dir: user registry file / checkpoint directory.
         **base_kwargs: passed to the base env (e.g. ``render_mode``).
     """
+    _check_args(beta, gamma_pbrs)
     env = _masked_env(base_id, mask, base_kwargs)
     # The ID is derived from the mask actually applied (not taken from the spec), so a
     # mask= override can never pick up the potential of another mask.
     env_id = confounded_id(base_id, env.mask.dims)
-    obs_dim = env.observation_space.shape[0]
+    obs_dim = env.mask.visible_dim
     return _shape(
         env,
         PotentialShapedReward,
@@ -212,12 +235,13 @@ def make_confounded_vector(
     ``vectorization`` picks ``"sync"`` or ``"async"`` sub-envs; ``autoreset_mode`` is
     Gymnasium's (the shaping follows whichever is chosen).
     """
+    _check_args(beta, gamma_pbrs)
+    vec_cls, mode = _vector_options(num_envs, vectorization, autoreset_mode)
     mask = tuple(mask)
     fns = [_SubEnvFactory(base_id, mask, base_kwargs, max_episode_steps) for _ in range(num_envs)]
-    vec_cls = {"sync": gym.vector.SyncVectorEnv, "async": gym.vector.AsyncVectorEnv}[vectorization]
-    envs = vec_cls(fns, autoreset_mode=gym.vector.AutoresetMode(autoreset_mode))
+    envs = vec_cls(fns, autoreset_mode=mode)
     env_id = confounded_id(base_id, sorted(mask))
-    obs_dim = envs.single_observation_space.shape[0]
+    obs_dim = box_1d(envs.single_observation_space, env_id).shape[0]
     return _shape(
         envs,
         VectorPotentialShapedReward,
@@ -232,10 +256,41 @@ def make_confounded_vector(
     )
 
 
+_VECTOR_CLASSES: dict[str, type[gym.vector.VectorEnv]] = {
+    "sync": gym.vector.SyncVectorEnv,
+    "async": gym.vector.AsyncVectorEnv,
+}
+
+
+def _vector_options(
+    num_envs: Any, vectorization: Any, autoreset_mode: Any
+) -> tuple[Any, gym.vector.AutoresetMode]:
+    """Check ``make_vec``'s arguments; returns (vector env class, autoreset mode)."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise UserError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
+    if vectorization not in _VECTOR_CLASSES:
+        raise UserError(
+            f"vectorization must be one of {list(_VECTOR_CLASSES)} (sub-envs in this process "
+            f"or in worker processes), got {vectorization!r}."
+        )
+    try:
+        mode = gym.vector.AutoresetMode(autoreset_mode)
+    except ValueError:
+        valid = [m.value for m in gym.vector.AutoresetMode]
+        raise UserError(f"autoreset_mode must be one of {valid}, got {autoreset_mode!r}.") from None
+    return _VECTOR_CLASSES[vectorization], mode
+
+
 class _SubEnvFactory:
     """Picklable factory of one masked, time-limited sub-env (for AsyncVectorEnv)."""
 
-    def __init__(self, base_id, mask, base_kwargs, max_episode_steps):
+    def __init__(
+        self,
+        base_id: str,
+        mask: tuple[int, ...],
+        base_kwargs: dict[str, Any],
+        max_episode_steps: int | None,
+    ):
         self.args = (base_id, mask, base_kwargs, max_episode_steps)
 
     def __call__(self) -> gym.Env:
@@ -255,9 +310,11 @@ def register_confounded(
 
     Works for any 1-D Box task, not only the 18 of the paper. The mask is
     validated against the base task's observation space (built once when the
-    task is not in ``registry.yaml``).
+    task is not in ``registry.yaml``), so a bad mask or a space that cannot be
+    masked fails here, not at ``gym.make``.
 
     Raises:
+        UserError: the base task's observation space is not a 1-D Box.
         ValueError: the mask is out of range, repeats a dim, or hides everything.
     """
     mask = list(mask)
@@ -267,9 +324,13 @@ def register_confounded(
         steps = max_episode_steps or task.max_episode_steps
     else:
         probe = gym.make(base_id)
-        dims = validate_mask(mask, probe.observation_space.shape[0])
-        steps = max_episode_steps or probe.spec.max_episode_steps
-        probe.close()
+        try:
+            space = box_1d(probe.observation_space, base_id)
+            dims = validate_mask(mask, space.shape[0])
+            spec_steps = probe.spec.max_episode_steps if probe.spec is not None else None
+            steps = max_episode_steps or spec_steps
+        finally:
+            probe.close()
     env_id = confounded_id(base_id, dims)
     if env_id not in gym.registry:
         gym.register(

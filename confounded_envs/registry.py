@@ -13,6 +13,23 @@ precedence:
 4. the user registry ``$XDG_CONFIG_HOME/confounded-envs/registry.yaml`` (default
    ``~/.config/...``), which ``potentials.fit --register`` writes;
 5. the package's own ``registry.yaml``.
+
+A source named by argument (2) must hold the potential, or ``gym.make`` fails
+(:class:`CheckpointNotFoundError`); among 3-5 the first that holds it wins. A
+directory in ``CONFOUNDED_ENVS_CHECKPOINTS`` that does not exist is warned about;
+a file in ``CONFOUNDED_ENVS_REGISTRY`` that does not exist is an error.
+
+User registries list **checkpoints only**. Tasks, masks and default betas are the
+package's: register another mask with :func:`confounded_envs.register_confounded`
+and pass ``beta=`` to ``gym.make``. A user registry with a ``tasks:`` section is
+refused (:class:`RegistryError`) rather than read and silently ignored.
+
+A registry file is YAML of this shape (``path`` relative to the file)::
+
+    version: 1
+    checkpoints:
+      ConfoundedHopper-v5-mask2:
+        causal: {path: ..., sha256: ..., metadata_sha256: ...}
 """
 
 from __future__ import annotations
@@ -20,6 +37,8 @@ from __future__ import annotations
 import functools
 import os
 import re
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +47,7 @@ import gymnasium as gym
 import yaml
 
 from confounded_envs.checkpoints import checkpoint_paths, sha256_file
+from confounded_envs.errors import UserError
 from confounded_envs.masks import mask_from_suffix, mask_to_suffix
 
 __all__ = [
@@ -38,6 +58,8 @@ __all__ = [
     "TaskEntry",
     "CheckpointEntry",
     "CheckpointNotFoundError",
+    "RegistryError",
+    "RegistryNotFoundError",
     "Registry",
     "load_registry",
     "package_registry",
@@ -61,8 +83,16 @@ def user_registry_path() -> Path:
     return Path(base) / "confounded-envs" / "registry.yaml"
 
 
-class CheckpointNotFoundError(FileNotFoundError, ValueError):
+class CheckpointNotFoundError(FileNotFoundError, UserError):
     """No potential for (env ID, method) where the caller said to look."""
+
+
+class RegistryError(UserError):
+    """A registry file is missing, not YAML, or not of the registry's shape."""
+
+
+class RegistryNotFoundError(FileNotFoundError, RegistryError):
+    """A registry file that was named (argument or environment variable) does not exist."""
 
 
 def confounded_id(base_id: str, mask: tuple[int, ...] | list[int]) -> str:
@@ -127,48 +157,128 @@ class Registry:
         return self.tasks.get(base_id)
 
 
-def _parse(data: dict[str, Any], source: Path) -> Registry:
-    tasks = {}
-    for base_id, t in (data.get("tasks") or {}).items():
-        masks = {mask_from_suffix(str(k)): str(v) for k, v in (t.get("masks") or {}).items()}
-        tasks[base_id] = TaskEntry(
-            base_id=base_id,
-            name=t.get("name", base_id.split("-")[0].lower()),
-            obs_dim=int(t["obs_dim"]),
-            max_episode_steps=int(t["max_episode_steps"]),
-            beta={k: float(v) for k, v in (t.get("beta") or {}).items()},
-            masks=masks,
-            requires=t.get("requires"),
+def _fail(source: Path, where: str, problem: str) -> RegistryError:
+    return RegistryError(f"registry {source}: {where} {problem}")
+
+
+def _mapping(value: Any, source: Path, where: str) -> dict[str, Any]:
+    """``value`` if it is a mapping (an absent section is an empty one)."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise _fail(source, where, f"must be a mapping (key: value), got {value!r:.60}.")
+    return value
+
+
+def _number(value: Any, source: Path, where: str, kind: type) -> Any:
+    if isinstance(value, bool) or not isinstance(value, (int, float) if kind is float else int):
+        raise _fail(source, where, f"must be {'a number' if kind is float else 'an integer'}.")
+    return kind(value)
+
+
+def _mask_key(key: Any, source: Path, where: str) -> tuple[int, ...]:
+    try:
+        return mask_from_suffix(str(key))
+    except ValueError as e:
+        raise _fail(source, f"{where}.{key}", f"is not a mask: {e}") from None
+
+
+def _parse_task(base_id: str, t: Any, source: Path) -> TaskEntry:
+    where = f"tasks.{base_id}"
+    t = _mapping(t, source, where)
+    for key in ("obs_dim", "max_episode_steps"):
+        if key not in t:
+            raise _fail(source, where, f"lacks '{key}:'.")
+    masks = _mapping(t.get("masks"), source, f"{where}.masks")
+    betas = _mapping(t.get("beta"), source, f"{where}.beta")
+    return TaskEntry(
+        base_id=base_id,
+        name=str(t.get("name", base_id.split("-")[0].lower())),
+        obs_dim=_number(t["obs_dim"], source, f"{where}.obs_dim", int),
+        max_episode_steps=_number(
+            t["max_episode_steps"], source, f"{where}.max_episode_steps", int
+        ),
+        beta={k: _number(v, source, f"{where}.beta.{k}", float) for k, v in betas.items()},
+        masks={_mask_key(k, source, f"{where}.masks"): str(v) for k, v in masks.items()},
+        requires=None if t.get("requires") is None else str(t["requires"]),
+    )
+
+
+def _parse_entry(env_id: str, method: str, e: Any, source: Path) -> CheckpointEntry:
+    where = f"checkpoints.{env_id}.{method}"
+    if not isinstance(e, dict):
+        raise _fail(
+            source, where, f"must be a mapping with 'path:' (and 'sha256:'), got {e!r:.60}."
         )
+    if not isinstance(e.get("path"), str) or not e["path"]:
+        raise _fail(
+            source, where, "lacks 'path:' (the .safetensors file, relative to the registry)."
+        )
+    for key in ("sha256", "metadata_sha256"):
+        if e.get(key) is not None and not isinstance(e[key], str):
+            raise _fail(source, f"{where}.{key}", "must be a hex string.")
+    path = Path(e["path"])
+    # Relative paths are relative to the registry file's directory (for the
+    # package registry that is the package itself).
+    path = path if path.is_absolute() else source.parent / path
+    return CheckpointEntry(env_id, method, path, e.get("sha256"), e.get("metadata_sha256"))
+
+
+def _parse(data: Any, source: Path) -> Registry:
+    """Validate a registry document's structure and build it (the one validator)."""
+    data = _mapping(data, source, "the top level")
+    tasks = {
+        str(b): _parse_task(str(b), t, source)
+        for b, t in _mapping(data.get("tasks"), source, "tasks").items()
+    }
     ckpts = {}
-    for env_id, methods in (data.get("checkpoints") or {}).items():
-        for method, e in (methods or {}).items():
-            path = Path(e["path"])
-            # Relative paths are relative to the registry file's directory (for the
-            # package registry that is the package itself).
-            path = path if path.is_absolute() else source.parent / path
-            ckpts[(env_id, method)] = CheckpointEntry(
-                env_id, method, path, e.get("sha256"), e.get("metadata_sha256")
-            )
+    for env_id, methods in _mapping(data.get("checkpoints"), source, "checkpoints").items():
+        for method, e in _mapping(methods, source, f"checkpoints.{env_id}").items():
+            ckpts[(str(env_id), str(method))] = _parse_entry(str(env_id), str(method), e, source)
     return Registry(tasks=tasks, checkpoints=ckpts, source=source)
 
 
+def _read_yaml(path: Path) -> Any:
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or str(e)
+        raise RegistryError(f"registry {path} is not valid YAML{at}: {problem}.") from None
+
+
 def load_registry(path: str | Path) -> Registry:
-    """Read a registry file (the package's or a user's)."""
+    """Read and validate a registry file (the package's or a user's).
+
+    Raises:
+        RegistryError: the file is missing, is not YAML, or is not of the registry's
+            shape; the message names the file and the entry.
+    """
     p = Path(path)
     if not p.is_file():
-        raise FileNotFoundError(
-            f"registry file {p} does not exist (set by argument or ${REGISTRY_ENV_VAR})."
-        )
+        raise RegistryNotFoundError(f"registry file {p} does not exist.")
     # absolute(), not resolve(): in a source checkout the package's registry.yaml is a
     # symlink to the top-level file, and its relative paths are relative to the package.
-    return _parse(yaml.safe_load(p.read_text()) or {}, p.absolute())
+    return _parse(_read_yaml(p), p.absolute())
 
 
 @functools.cache
 def package_registry() -> Registry:
     """The registry shipped with the package (``confounded_envs/registry.yaml``)."""
     return load_registry(PACKAGE_DIR / "registry.yaml")
+
+
+def _user_registry(path: str | Path) -> Registry:
+    """A registry other than the package's: checkpoints only (see the module docstring)."""
+    reg = load_registry(path)
+    if reg.tasks and reg.source.resolve() != package_registry().source.resolve():
+        raise RegistryError(
+            f"registry {reg.source} has a 'tasks:' section, but user registries list "
+            "checkpoints only: register a mask with confounded_envs.register_confounded(base_id, "
+            "mask) and pass beta= to gym.make."
+        )
+    return reg
 
 
 def _env_paths(var: str) -> list[str]:
@@ -182,42 +292,81 @@ def _from_dir(directory: str | Path, env_id: str, method: str) -> CheckpointEntr
     )
 
 
+@dataclass(frozen=True)
+class _Source:
+    """A place a potential may be: a registry file or a checkpoint directory."""
+
+    kind: str  # "registry" | "dir"
+    path: str | Path
+    origin: str  # how the user gave it, for messages: "registry=", "$CONFOUNDED_ENVS_REGISTRY"
+
+    def lookup(self, env_id: str, method: str) -> CheckpointEntry | None:
+        if self.kind == "dir":
+            return _from_dir(self.path, env_id, method)
+        if not Path(self.path).is_file():
+            raise RegistryNotFoundError(
+                f"{self.origin} names the registry file {self.path}, which does not exist; "
+                "fix the path (or unset it)."
+            )
+        return _user_registry(self.path).checkpoints.get((env_id, method))
+
+    def __str__(self) -> str:
+        missing = self.kind == "dir" and not Path(self.path).is_dir()
+        return f"{self.kind} {self.path}" + (" (which does not exist)" if missing else "")
+
+
+def _first_found(sources: list[_Source], env_id: str, method: str) -> CheckpointEntry | None:
+    return next((e for s in sources if (e := s.lookup(env_id, method)) is not None), None)
+
+
+def _env_dirs() -> Iterator[_Source]:
+    """The directories of ``$CONFOUNDED_ENVS_CHECKPOINTS``, warning about missing ones."""
+    for d in _env_paths(CHECKPOINTS_ENV_VAR):
+        if not Path(d).is_dir():
+            # Why a warning: falling back to the packaged potential is what the user
+            # gets, but they set the variable expecting their own.
+            warnings.warn(
+                f"${CHECKPOINTS_ENV_VAR} lists {d}, which is not a directory; it is skipped "
+                "(the next source, e.g. the packaged potential, is used). Fix or unset it.",
+                UserWarning,
+                stacklevel=2,
+            )
+            continue
+        yield _Source("dir", d, f"${CHECKPOINTS_ENV_VAR}")
+
+
 def find_checkpoint(
     env_id: str,
     method: str,
     registry: str | Path | None = None,
     checkpoint_dir: str | Path | None = None,
 ) -> CheckpointEntry | None:
-    """The checkpoint for (env ID, method), by the precedence in the module docstring."""
-    registries = ([registry] if registry else []) + _env_paths(REGISTRY_ENV_VAR)
-    directories = ([checkpoint_dir] if checkpoint_dir else []) + _env_paths(CHECKPOINTS_ENV_VAR)
-    # Explicit arguments first, then environment variables, then the package.
-    order: list[tuple[str, Any]] = []
-    if registry:
-        order.append(("registry", registries.pop(0)))
-    if checkpoint_dir:
-        order.append(("dir", directories.pop(0)))
-    order += [("registry", r) for r in registries] + [("dir", d) for d in directories]
-    if user_registry_path().is_file():
-        order.append(("registry", user_registry_path()))
-    n_explicit = bool(registry) + bool(checkpoint_dir)
-    for i, (kind, src) in enumerate(order):
-        entry = (
-            load_registry(src).checkpoints.get((env_id, method))
-            if kind == "registry"
-            else _from_dir(src, env_id, method)
-        )
-        if entry is not None:
-            return entry
-        if i == n_explicit - 1:
-            # A source the caller named must have it: falling through to other
-            # potentials would shape with one they did not ask for.
+    """The checkpoint for (env ID, method), by the precedence in the module docstring.
+
+    The rule: the sources the caller named (``registry``, then ``checkpoint_dir``) must
+    hold it, else :class:`CheckpointNotFoundError` (shaping with another potential than
+    the one asked for would be silently wrong). With none named, the first of the
+    env-variable registries, env-variable directories and the user registry that holds
+    it wins, then the package's registry; None if no source has it.
+    """
+    named = [_Source("registry", registry, "registry=")] if registry else []
+    named += [_Source("dir", checkpoint_dir, "checkpoint_dir=")] if checkpoint_dir else []
+    if named:
+        entry = _first_found(named, env_id, method)
+        if entry is None:
             raise CheckpointNotFoundError(
                 f"no {method!r} potential for {env_id} in "
-                + " or ".join(f"{k} {s}" for k, s in order[:n_explicit])
+                + " or ".join(map(str, named))
                 + f" (a directory must hold {env_id}/{method}.safetensors and .json)."
             )
-    return package_registry().checkpoints.get((env_id, method))
+        return entry
+    var = f"${REGISTRY_ENV_VAR}"
+    fallback = [_Source("registry", r, var) for r in _env_paths(REGISTRY_ENV_VAR)]
+    fallback += list(_env_dirs())
+    if user_registry_path().is_file():
+        fallback.append(_Source("registry", user_registry_path(), "the user registry"))
+    entry = _first_found(fallback, env_id, method)
+    return entry if entry is not None else package_registry().checkpoints.get((env_id, method))
 
 
 def fit_command(env_id: str, method: str, task: TaskEntry | None) -> str:
@@ -242,8 +391,9 @@ def add_checkpoint_entry(
     The path is stored relative to the registry file when it lies below it.
     """
     reg = Path(registry_path)
-    data = yaml.safe_load(reg.read_text()) if reg.is_file() else None
+    data = _read_yaml(reg) if reg.is_file() else None
     data = data or {"version": 1, "checkpoints": {}}
+    _parse(data, reg.absolute())  # refuse to extend a file that is not a registry
     weights_p, meta_p = checkpoint_paths(Path(weights).resolve())
     try:
         rel = str(weights_p.relative_to(reg.absolute().parent))

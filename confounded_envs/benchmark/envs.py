@@ -18,7 +18,7 @@ from gymnasium.wrappers import FlattenObservation, FrameStackObservation
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs, also in worker processes)
 from confounded_envs.benchmark.config import ARMS, SHAPING_METHODS, RunConfig
-from confounded_envs.registry import find_checkpoint, package_registry, parse_confounded_id
+from confounded_envs.registry import package_registry, parse_confounded_id
 from confounded_envs.wrappers import PotentialShapedReward
 
 __all__ = [
@@ -146,14 +146,18 @@ def _find_shaper(env: gym.Env) -> PotentialShapedReward | None:
 
 
 def shaping_info(env: gym.Env, cfg: RunConfig) -> dict[str, Any]:
-    """What was actually applied (resolved beta, potential file and hash), for config.json."""
+    """What was actually applied (resolved beta, potential file and hash), for config.json.
+
+    Read from the env's own potential (the file ``gym.make`` loaded and the sha256 it was
+    verified against), never looked up again: a second lookup could find another file.
+    """
+    from confounded_envs.potential import MLPPotential
+
     shaper = _find_shaper(env)
     if shaper is None:
         return {"shaped": False}
     info: dict[str, Any] = {"shaped": True, "beta": shaper.beta, "gamma_pbrs": shaper.gamma}
-    entry = find_checkpoint(cfg.env_id, cfg.method, cfg.registry, cfg.checkpoint_dir)
-    if entry is not None:
-        from confounded_envs.checkpoints import sha256_file
-
-        info.update(potential_path=str(entry.path), potential_sha256=sha256_file(entry.path))
+    potential = shaper.potential
+    if isinstance(potential, MLPPotential):
+        info.update(potential_path=str(potential.source), potential_sha256=potential.sha256)
     return info

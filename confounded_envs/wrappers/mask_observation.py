@@ -9,15 +9,38 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.spaces import Box
 
+from confounded_envs.errors import UserError
 from confounded_envs.masks import Mask
 
-__all__ = ["MaskObservation", "masked_box"]
+__all__ = ["MaskObservation", "box_1d", "masked_box"]
 
 
-def masked_box(space: gym.Space, mask: Mask) -> Box:
-    """The visible part of a 1-D ``Box``, with the base space's bounds and dtype."""
+def box_1d(space: gym.Space, owner: str) -> Box:
+    """``space`` itself if it is a 1-D ``Box``; the one check of what can be masked.
+
+    Args:
+        space: an observation space.
+        owner: what the space belongs to, for the message (e.g. ``"Hopper-v5"``).
+
+    Raises:
+        UserError: the space is not a 1-D Box (a Discrete, Tuple, Dict or image space).
+
+    Example:
+        >>> box_1d(gym.spaces.Discrete(3), "FrozenLake-v1")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        confounded_envs.errors.UserError: FrozenLake-v1 has observation space Discrete(3), ...
+    """
     if not isinstance(space, Box) or len(space.shape) != 1:
-        raise ValueError(f"masking needs a 1-D Box observation space, got {space}")
+        raise UserError(
+            f"{owner} has observation space {space}, but masking needs a 1-D Box (a flat "
+            "vector of numbers); flatten it first (e.g. gymnasium.wrappers.FlattenObservation) "
+            "or pick a task with vector observations."
+        )
+    return space
+
+
+def masked_box(space: Box, mask: Mask) -> Box:
+    """The visible part of a 1-D ``Box``, with the base space's bounds and dtype."""
     return Box(low=space.low[mask.visible], high=space.high[mask.visible], dtype=space.dtype)
 
 
@@ -41,9 +64,7 @@ class MaskObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env, mask: Iterable[int]):
         gym.utils.RecordConstructorArgs.__init__(self, mask=list(mask))
         gym.ObservationWrapper.__init__(self, env)
-        base = env.observation_space
-        if not isinstance(base, Box) or len(base.shape) != 1:
-            raise ValueError(f"MaskObservation needs a 1-D Box observation space, got {base}")
+        base = box_1d(env.observation_space, _name(env))
         self.mask = Mask.create(mask, obs_dim=base.shape[0])
         self.observation_space = masked_box(base, self.mask)
         self._visible = self.mask.visible
@@ -61,3 +82,9 @@ class MaskObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["hidden_obs"] = obs[self._hidden]
         return obs[self._visible], reward, terminated, truncated, info
+
+
+def _name(env: gym.Env) -> str:
+    """The env's ID when it has a spec, else its class name (for messages)."""
+    spec = env.spec
+    return spec.id if spec is not None else type(env.unwrapped).__name__

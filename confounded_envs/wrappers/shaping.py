@@ -2,14 +2,58 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from confounded_envs.errors import UserError
 from confounded_envs.potential import Potential, as_potential
 
-__all__ = ["PotentialShapedReward"]
+__all__ = ["PotentialShapedReward", "NonFinitePotentialError", "check_pbrs_args"]
+
+
+class NonFinitePotentialError(UserError):
+    """The potential gave NaN or inf: the shaped reward would be NaN from here on."""
+
+
+def check_pbrs_args(beta: Any, gamma: Any) -> tuple[float, float]:
+    """``(beta, gamma)`` as floats; beta must be finite and gamma in [0, 1].
+
+    Raises:
+        UserError: naming the argument (``beta`` / ``gamma_pbrs``) and its valid range.
+    """
+    try:
+        b, g = float(beta), float(gamma)
+    except (TypeError, ValueError):
+        raise UserError(
+            f"beta and gamma_pbrs must be numbers, got beta={beta!r}, gamma_pbrs={gamma!r}."
+        ) from None
+    if not math.isfinite(b):
+        raise UserError(f"beta (the PBRS scale) must be a finite number, got {beta!r}.")
+    if not 0.0 <= g <= 1.0:
+        raise UserError(
+            f"gamma_pbrs (the PBRS discount) must be in [0, 1], got {gamma!r}; "
+            "use the learner's discount or 1.0 (the paper's)."
+        )
+    return b, g
+
+
+def non_finite_error(env_id: str, step: int, obs: np.ndarray, phi: float) -> UserError:
+    """The error for a NaN/inf potential, shared by the single and vector wrappers."""
+    with np.printoptions(precision=4, threshold=20):
+        shown = str(np.asarray(obs))
+    return NonFinitePotentialError(
+        f"{env_id}: the shaping potential is {phi} at step {step} (0 = reset) for observation "
+        f"{shown}; a potential must be finite (check the shaping callable, or the checkpoint's "
+        "obs_std/weights, or a NaN in the observation)."
+    )
+
+
+def _env_id(env: gym.Env) -> str:
+    spec = env.spec
+    return spec.id if spec is not None else type(env.unwrapped).__name__
 
 
 class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -17,12 +61,22 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     ``phi`` sees the observation this wrapper receives (for confounded envs,
     the masked one). It is evaluated once per step: ``phi(s')`` of one step is
-    reused as ``phi(s)`` of the next.
+    reused as ``phi(s)`` of the next. A NaN or inf potential raises
+    :class:`NonFinitePotentialError` (naming the env, the step and the observation)
+    instead of turning every later reward into NaN.
 
     ``info["original_reward"]`` keeps the environment's reward and
     ``info["shaping_reward"]`` the added term, so a learner trained on the
     shaped reward can still log the true return; ``info["potential"]`` is
     ``phi`` of the returned observation (0 after termination).
+
+    Args:
+        env: the env to shape.
+        potential: a :class:`~confounded_envs.potential.Potential`, a checkpoint or a
+            scalar callable ``obs -> float``.
+        beta: the shaping scale (finite).
+        gamma: the PBRS discount, in [0, 1].
+        env_id: the ID named in error messages (default: the env's spec ID).
 
     Example:
         >>> import gymnasium as gym
@@ -33,29 +87,40 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         True
     """
 
-    def __init__(self, env: gym.Env, potential: Any, beta: float = 1.0, gamma: float = 1.0):
-        gym.utils.RecordConstructorArgs.__init__(self, beta=beta, gamma=gamma)
+    def __init__(
+        self,
+        env: gym.Env,
+        potential: Any,
+        beta: float = 1.0,
+        gamma: float = 1.0,
+        env_id: str | None = None,
+    ):
+        gym.utils.RecordConstructorArgs.__init__(self, beta=beta, gamma=gamma, env_id=env_id)
         gym.Wrapper.__init__(self, env)
         self.potential: Potential = as_potential(potential)
-        self.beta = float(beta)
-        self.gamma = float(gamma)
+        self.beta, self.gamma = check_pbrs_args(beta, gamma)
+        self.env_id = env_id or _env_id(env)
         self._phi = 0.0
+        self._t = 0  # steps since reset, for the error message
         # Potentials that can score one row directly skip the batch round trip.
         self._row = getattr(self.potential, "row", None)
 
     def _phi_of(self, obs: np.ndarray) -> float:
-        if self._row is not None:
-            return self._row(obs)
-        return float(self.potential(obs[None])[0])
+        phi = self._row(obs) if self._row is not None else float(self.potential(obs[None])[0])
+        if not math.isfinite(phi):
+            raise non_finite_error(self.env_id, self._t, obs, phi)
+        return phi
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
+        self._t = 0
         self._phi = self._phi_of(obs)
         info["potential"] = self._phi
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
+        self._t += 1
         # NOTE: a terminal state's potential is 0: no return follows it, and a
         # non-zero phi(s_T) would change which policies are optimal. A truncated
         # episode would have gone on, so its last state keeps its real potential.
@@ -65,4 +130,4 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["original_reward"] = reward
         info["shaping_reward"] = shaping
         info["potential"] = phi_next
-        return obs, reward + shaping, terminated, truncated, info
+        return obs, float(reward) + shaping, terminated, truncated, info

@@ -10,7 +10,7 @@ from gymnasium.spaces import Box
 from gymnasium.vector import VectorEnv, VectorObservationWrapper
 
 from confounded_envs.masks import Mask
-from confounded_envs.wrappers.mask_observation import masked_box
+from confounded_envs.wrappers.mask_observation import box_1d, masked_box
 
 __all__ = ["VectorMaskObservation"]
 
@@ -31,14 +31,15 @@ class VectorMaskObservation(VectorObservationWrapper):
 
     def __init__(self, env: VectorEnv, mask: Iterable[int]):
         super().__init__(env)
-        base = env.single_observation_space
-        if not isinstance(base, Box) or len(base.shape) != 1:
-            raise ValueError(f"VectorMaskObservation needs a 1-D Box space, got {base}")
+        base = box_1d(env.single_observation_space, _name(env))
         self.mask = Mask.create(mask, obs_dim=base.shape[0])
         self.single_observation_space = masked_box(base, self.mask)
+        # The batched space is the single one stacked, so it is a (num_envs, dim) Box.
+        batched = env.observation_space
+        assert isinstance(batched, Box)
         self.observation_space = Box(
-            low=env.observation_space.low[:, self.mask.visible],
-            high=env.observation_space.high[:, self.mask.visible],
+            low=batched.low[:, self.mask.visible],
+            high=batched.high[:, self.mask.visible],
             dtype=base.dtype,
         )
 
@@ -57,3 +58,8 @@ class VectorMaskObservation(VectorObservationWrapper):
     def step(self, actions: Any) -> tuple[np.ndarray, Any, Any, Any, dict[str, Any]]:
         obs, rew, term, trunc, info = self.env.step(actions)
         return self.observations(obs), rew, term, trunc, self._hide(obs, info)
+
+
+def _name(env: VectorEnv) -> str:
+    spec = env.spec
+    return f"vector env {spec.id}" if spec is not None else f"vector env {type(env).__name__}"

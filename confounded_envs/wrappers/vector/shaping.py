@@ -8,6 +8,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from confounded_envs.potential import Potential, as_potential
+from confounded_envs.wrappers.shaping import check_pbrs_args, non_finite_error
 
 __all__ = ["VectorPotentialShapedReward"]
 
@@ -24,6 +25,10 @@ class VectorPotentialShapedReward(VectorWrapper):
       the reset one; the shaping term uses ``info["final_obs"]`` (0 if terminated).
     - ``DISABLED``: sub-envs are reset by ``reset(options={"reset_mask": ...})``.
 
+    A NaN or inf potential raises
+    :class:`~confounded_envs.wrappers.shaping.NonFinitePotentialError`, naming the
+    env, the sub-env, its step and its observation, as the single-env wrapper does.
+
     Example:
         >>> import gymnasium as gym
         >>> envs = VectorPotentialShapedReward(gym.make_vec("Hopper-v5", 2), lambda o: o[0])
@@ -33,11 +38,20 @@ class VectorPotentialShapedReward(VectorWrapper):
         True
     """
 
-    def __init__(self, env: VectorEnv, potential: Any, beta: float = 1.0, gamma: float = 1.0):
+    def __init__(
+        self,
+        env: VectorEnv,
+        potential: Any,
+        beta: float = 1.0,
+        gamma: float = 1.0,
+        env_id: str | None = None,
+    ):
         super().__init__(env)
         self.potential: Potential = as_potential(potential)
-        self.beta = float(beta)
-        self.gamma = float(gamma)
+        self.beta, self.gamma = check_pbrs_args(beta, gamma)
+        spec = env.spec
+        self.env_id = env_id or (spec.id if spec is not None else type(env).__name__)
+        self._t = np.zeros(self.num_envs, dtype=np.int64)  # steps since each row's reset
         self.autoreset_mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._phi = np.zeros(self.num_envs)
         self._just_done = np.zeros(self.num_envs, dtype=bool)
@@ -48,7 +62,9 @@ class VectorPotentialShapedReward(VectorWrapper):
         reset_mask = (kwargs.get("options") or {}).get("reset_mask")
         reset_mask = None if reset_mask is None else np.array(reset_mask, dtype=bool)
         obs, info = self.env.reset(**kwargs)
-        phi = self.potential(obs)
+        rows = np.ones(self.num_envs, dtype=bool) if reset_mask is None else reset_mask
+        self._t[rows] = 0
+        phi = self._checked(self.potential(obs), obs, rows)
         if reset_mask is None:
             self._phi = phi
             self._just_done[:] = False
@@ -60,17 +76,24 @@ class VectorPotentialShapedReward(VectorWrapper):
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         obs, reward, term, trunc, info = self.env.step(actions)
-        phi_obs = self.potential(obs)
         done = term | trunc
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        # Steps since reset, for error messages: rows that only reset now restart at 0.
+        self._t = np.where(self._just_done, 0, self._t + 1) if not same_step else self._t + 1
+        phi_final = np.zeros(self.num_envs)
+        if same_step:
+            # Finished rows already hold their reset obs; s' is in info["final_obs"].
+            rows = np.flatnonzero(trunc & ~term)
+            if rows.size:
+                final = np.stack([info["final_obs"][i] for i in rows])
+                phi_final[rows] = self._checked(self.potential(final), final, None, rows)
+            self._t[done] = 0
+        # A terminal row's phi is unused outside SAME_STEP (its next step is a reset).
+        phi_obs = self._checked(self.potential(obs), obs, ~term | same_step)
         # NOTE: phi of a terminal state is 0 (see the single-env wrapper).
         phi_next = np.where(term, 0.0, phi_obs)
         if same_step:
-            # Finished rows already hold their reset obs; s' is in info["final_obs"].
-            phi_next = np.where(trunc, 0.0, phi_next)
-            rows = np.flatnonzero(trunc & ~term)
-            if rows.size:
-                phi_next[rows] = self.potential(np.stack([info["final_obs"][i] for i in rows]))
+            phi_next = np.where(trunc, phi_final, phi_next)
         shaping = self.beta * (self.gamma * phi_next - self._phi)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             shaping = np.where(self._just_done, 0.0, shaping)  # this step only reset them
@@ -85,3 +108,20 @@ class VectorPotentialShapedReward(VectorWrapper):
         info["potential"] = np.where(done, phi_obs, phi_next) if same_step else phi_next
         info["_original_reward"] = info["_shaping_reward"] = info["_potential"] = self._all
         return obs, reward + shaping, term, trunc, info
+
+    def _checked(
+        self,
+        phi: np.ndarray,
+        obs: np.ndarray,
+        used: np.ndarray | None,
+        rows: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """``phi``, after checking it is finite where ``used``; ``rows`` maps back to sub-envs."""
+        bad = ~np.isfinite(phi) if used is None else used & ~np.isfinite(phi)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            sub = int(rows[i]) if rows is not None else i
+            raise non_finite_error(
+                f"{self.env_id} (sub-env {sub})", int(self._t[sub]), obs[i], float(phi[i])
+            )
+        return phi
