@@ -13,8 +13,13 @@ Both are tested to agree with the numpy path, which is used without numba
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any
+
 import numpy as np
 
+numba: ModuleType | None
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a dependency, but stay usable without it
@@ -59,7 +64,10 @@ def _heads_row(x, w1, b1, ws, bs, wo, bo, use_min):  # pragma: no cover - compil
     return acc
 
 
-heads_row = numba.njit(cache=True, fastmath=False)(_heads_row) if HAVE_NUMBA else None
+# Typed as plain callables: numba's Dispatcher is an implementation detail here.
+heads_row: Callable[..., Any] | None = (
+    numba.njit(cache=True, fastmath=False)(_heads_row) if numba is not None else None
+)
 
 
 def _relu_bias(h, b, offset):  # pragma: no cover - compiled
@@ -95,14 +103,13 @@ def _heads_batch(x, w1, b1, ws, bs, wo, bo, use_min, out):  # pragma: no cover -
 
 def _has_scipy_blas() -> bool:
     try:
-        import scipy.linalg.cython_blas  # noqa: F401
+        import scipy.linalg.cython_blas  # type: ignore[import-untyped]  # noqa: F401
     except ImportError:
         return False
     return True
 
 
-if HAVE_NUMBA and _has_scipy_blas():
+heads_batch: Callable[..., Any] | None = None
+if numba is not None and _has_scipy_blas():
     _relu_bias_c = numba.njit(cache=True)(_relu_bias)
     heads_batch = numba.njit(cache=True)(_heads_batch)
-else:
-    heads_batch = None

@@ -18,7 +18,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -69,7 +69,7 @@ def _base_creator(base_id: str, requires: str | None) -> tuple[Callable[..., gym
     if entry_point is None:
         raise UserError(f"{base_id} is registered without an entry point; it cannot be built.")
     creator = load_env_creator(entry_point) if isinstance(entry_point, str) else entry_point
-    return creator, dict(spec.kwargs)
+    return cast(Callable[..., gym.Env], creator), dict(spec.kwargs)
 
 
 def _task(base_id: str) -> TaskEntry | None:
@@ -319,6 +319,7 @@ def register_confounded(
     """
     mask = list(mask)
     task = _task(base_id)
+    steps: int | None
     if task is not None:
         dims = validate_mask(mask, task.obs_dim)
         steps = max_episode_steps or task.max_episode_steps

@@ -329,7 +329,7 @@ def _env_dirs() -> Iterator[_Source]:
                 f"${CHECKPOINTS_ENV_VAR} lists {d}, which is not a directory; it is skipped "
                 "(the next source, e.g. the packaged potential, is used). Fix or unset it.",
                 UserWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
             continue
         yield _Source("dir", d, f"${CHECKPOINTS_ENV_VAR}")

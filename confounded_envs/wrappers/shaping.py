@@ -42,8 +42,8 @@ def check_pbrs_args(beta: Any, gamma: Any) -> tuple[float, float]:
 
 def non_finite_error(env_id: str, step: int, obs: np.ndarray, phi: float) -> UserError:
     """The error for a NaN/inf potential, shared by the single and vector wrappers."""
-    with np.printoptions(precision=4, threshold=20):
-        shown = str(np.asarray(obs))
+    # One line, however long the observation: the message must stay one line.
+    shown = np.array2string(np.asarray(obs), precision=4, threshold=20, max_line_width=10**6)
     return NonFinitePotentialError(
         f"{env_id}: the shaping potential is {phi} at step {step} (0 = reset) for observation "
         f"{shown}; a potential must be finite (check the shaping callable, or the checkpoint's "
