@@ -197,11 +197,13 @@ def save_checkpoint(
     """Write ``<path>.safetensors`` and ``<path>.json``; returns both paths.
 
     The metadata records the weights' sha256, so a checkpoint found by path
-    (not through a registry) is still verified on load.
+    (not through a registry) is still verified on load. The metadata is validated
+    first, so a checkpoint that loading would refuse is never written.
     """
     from safetensors.numpy import save_file
 
     weights, meta = checkpoint_paths(path)
+    validate_metadata(asdict(metadata), str(meta))
     weights.parent.mkdir(parents=True, exist_ok=True)
     arrays = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
     save_file(arrays, str(weights))

@@ -404,3 +404,15 @@ def test_named_source_wins_and_must_have_the_potential(tiny_checkpoint_dir, tmp_
     assert named.path.is_relative_to(tiny_checkpoint_dir)
     with pytest.raises(CheckpointNotFoundError, match=r"in dir .*typo \(which does not exist\)"):
         find_checkpoint(ID, "causal", checkpoint_dir=tmp_path / "typo")
+
+
+def test_save_refuses_metadata_that_load_would_refuse(tmp_path):
+    from dataclasses import replace
+
+    from confounded_envs.checkpoints import save_checkpoint
+
+    ckpt = load_checkpoint(write_random_checkpoint(tmp_path / "c"))
+    bad = replace(ckpt.metadata, obs_std=[0.0] * 10)
+    with pytest.raises(CheckpointError, match="obs_std must be finite and > 0"):
+        save_checkpoint(tmp_path / "bad", ckpt.tensors, bad)
+    assert not (tmp_path / "bad.safetensors").exists()
