@@ -183,6 +183,9 @@ def test_missing_registry_file_in_env_var_is_an_error(tmp_path, monkeypatch):
     monkeypatch.setenv(REGISTRY_ENV_VAR, str(missing))
     with pytest.raises(FileNotFoundError, match=rf"\${REGISTRY_ENV_VAR} names .*{missing}"):
         gym.make(ID, shaping="causal")
+    monkeypatch.delenv(REGISTRY_ENV_VAR)
+    with pytest.raises(FileNotFoundError, match=rf"registry= names .*{missing}, which does not"):
+        gym.make(ID, shaping="causal", registry=missing)
 
 
 # --- 3. observation spaces that cannot be masked --------------------------------------------
