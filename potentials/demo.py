@@ -22,6 +22,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None, help="keep datasets/checkpoint here")
     p.add_argument("--sac-steps", type=int, default=500, help="SAC steps on the shaped env")
     args = p.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
     out = args.out or Path(tempfile.mkdtemp(prefix="confounded-demo-"))
     os.environ["MINARI_DATASETS_PATH"] = str(out / "minari")
 

@@ -26,6 +26,7 @@ import numpy as np
 from minari.data_collector import EpisodeBuffer
 from minari.storage.datasets_root_dir import get_dataset_path
 
+from confounded_envs.errors import UserError
 from confounded_envs.registry import package_registry
 
 __all__ = [
@@ -33,6 +34,7 @@ __all__ = [
     "ADROIT_DATASETS",
     "DatasetNotFoundError",
     "DatasetUnreachableError",
+    "DatasetExistsError",
     "dataset_id",
     "datasets_root",
     "is_local",
@@ -57,12 +59,20 @@ ADROIT_DATASETS = {
 DEFAULT_TIMEOUT_S = 5.0
 
 
-class DatasetNotFoundError(FileNotFoundError):
-    """A dataset is not in the local Minari directory (and was not, or could not be, downloaded)."""
+class DatasetNotFoundError(UserError, FileNotFoundError):
+    """A dataset is not in the local Minari directory (and was not, or could not be, downloaded).
+
+    A :class:`~confounded_envs.errors.UserError` (the CLIs print it as one line) and a
+    ``FileNotFoundError`` (what ``except`` clauses written before it expect).
+    """
 
 
 class DatasetUnreachableError(DatasetNotFoundError):
     """``download=True`` but Minari's remote cannot be reached (offline, firewall, ...)."""
+
+
+class DatasetExistsError(UserError, FileExistsError):
+    """The dataset to write is already there and ``overwrite`` was not given."""
 
 
 def dataset_id(base_id: str, level: str, version: int = 0) -> str:
@@ -237,7 +247,7 @@ def write_dataset(
     """
     if is_local(dataset_id) or Path(get_dataset_path(dataset_id)).exists():
         if not overwrite:
-            raise FileExistsError(
+            raise DatasetExistsError(
                 f"dataset {dataset_id!r} already exists in {_root_description()}; "
                 "pass overwrite=True (--overwrite) to replace it."
             )
@@ -274,7 +284,7 @@ def write_dataset(
         algorithm_name=algorithm_name,
         author=author,
         author_email="n/a",
-        code_permalink="potentials/collect.py (confounded-envs)",
+        code_permalink="potentials/collect/ (confounded-envs)",
         ref_min_score=ref_min_score,
         ref_max_score=ref_max_score,
         num_episodes_average_score=int((metadata or {}).get("ref_episodes", 100)),

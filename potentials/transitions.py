@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs)
+from confounded_envs.errors import UserError
 from confounded_envs.masks import Mask
 from confounded_envs.registry import package_registry, parse_confounded_id
 from potentials.minari_io import episode_field, fetch_dataset
@@ -141,7 +142,7 @@ def resolve_env(env_id: str) -> EnvInfo:
     """Base task, mask and action bounds of a confounded ID such as ``ConfoundedHopper-v5-mask2``.
 
     Raises:
-        ValueError: ``env_id`` is not registered, or is not a confounded ID.
+        UserError: ``env_id`` is not registered, or is not a confounded ID.
     """
     how = (
         "Register one with confounded_envs.register_confounded(BASE_ID, mask=[...]) "
@@ -149,10 +150,10 @@ def resolve_env(env_id: str) -> EnvInfo:
         f"registered: {', '.join(confounded_envs.registered_ids()[:4])}, ..."
     )
     if env_id not in gym.registry:
-        raise ValueError(f"unknown env ID {env_id!r}. {how}")
+        raise UserError(f"unknown env ID {env_id!r}. {how}")
     parsed = parse_confounded_id(env_id)
     if parsed is None:
-        raise ValueError(
+        raise UserError(
             f"{env_id!r} is not a confounded env ID (no base_id/mask in its spec). {how}"
         )
     base_id, mask = parsed
@@ -178,7 +179,7 @@ def resolve_env(env_id: str) -> EnvInfo:
 def _check_finite(name: str, field: str, value: np.ndarray, episode: int) -> None:
     if not np.all(np.isfinite(value)):
         bad = int(np.size(value) - np.count_nonzero(np.isfinite(value)))
-        raise ValueError(
+        raise UserError(
             f"dataset {name!r} has {bad} NaN/inf values in {field} (episode {episode}); "
             "remove or recollect these episodes."
         )
@@ -193,19 +194,19 @@ def _episode_arrays(ep: Any, name: str, i: int, info: EnvInfo) -> dict[str, np.n
     T = rewards.shape[0]
     if obs.ndim != 2 or obs.shape[-1] != info.mask.obs_dim:
         size = obs.shape[-1] if obs.ndim >= 1 else "scalar"
-        raise ValueError(
+        raise UserError(
             f"dataset {name!r} has {size}-dim observations but {info.env_id} (base task "
             f"{info.base_id}) expects {info.mask.obs_dim}-dim full observations of "
             f"{info.base_id}; was the dataset made for another task?"
         )
     act_dim = info.action_low.shape[0]
     if actions.ndim != 2 or actions.shape[-1] != act_dim:
-        raise ValueError(
+        raise UserError(
             f"dataset {name!r} has actions of shape {actions.shape[1:]} but {info.env_id} "
             f"has {act_dim}-dim actions; was the dataset made for another task?"
         )
     if obs.shape[0] != T + 1 or actions.shape[0] != T or term.shape[0] != T or trunc.shape[0] != T:
-        raise ValueError(
+        raise UserError(
             f"dataset {name!r}, episode {i}: {obs.shape[0]} observations, {actions.shape[0]} "
             f"actions, {T} rewards, {term.shape[0]} terminations, {trunc.shape[0]} "
             "truncations; expected T+1 observations and T of the others."
@@ -238,7 +239,7 @@ def _build(groups: Sequence[tuple[str, Iterable[Any]]], info: EnvInfo) -> Transi
             n_ep += 1
             count += 1
         if count == 0:
-            raise ValueError(f"dataset {name!r} has no steps.")
+            raise UserError(f"dataset {name!r} has no steps.")
     cat = {k: np.concatenate(v) for k, v in cols.items()}
     vis, hid = info.mask.split(cat["obs"])
     nvis, nhid = info.mask.split(cat["next"])
@@ -277,20 +278,20 @@ def load_transitions(
     Raises:
         potentials.minari_io.DatasetNotFoundError: a dataset is not local (message: the
             directory searched and the ``python -m potentials.collect`` command).
-        ValueError: unknown env ID; a dataset whose observation (or action) size is not
+        UserError: unknown env ID; a dataset whose observation (or action) size is not
             the base task's; NaN/inf in observations, actions or rewards.
     """
     if isinstance(dataset_ids, str):
         dataset_ids = [dataset_ids]
     if not dataset_ids:
-        raise ValueError("no dataset IDs given.")
+        raise UserError("no dataset IDs given.")
     info = resolve_env(env_id)
     groups = []
     for ds_id in dataset_ids:
         ds = fetch_dataset(ds_id, download=download)
         shape = ds.observation_space.shape
         if shape is None or len(shape) != 1 or shape[0] != info.mask.obs_dim:
-            raise ValueError(
+            raise UserError(
                 f"dataset {ds_id!r} has observations of shape {shape} but {env_id} (base task "
                 f"{info.base_id}) expects ({info.mask.obs_dim},) full observations of "
                 f"{info.base_id}; was the dataset made for another task?"
@@ -317,7 +318,7 @@ def transitions_from_arrays(
     ids = tuple(dataset_ids)
     owner = [0] * len(episodes) if episode_dataset is None else list(episode_dataset)
     if len(owner) != len(episodes) or any(not 0 <= d < len(ids) for d in owner):
-        raise ValueError(
+        raise UserError(
             f"episode_dataset must give, for each of the {len(episodes)} episodes, an index "
             f"into dataset_ids (0..{len(ids) - 1})."
         )

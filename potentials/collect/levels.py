@@ -1,0 +1,62 @@
+"""The levels a dataset can have, their SAC budgets, and the tasks that are refused."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from confounded_envs.errors import UserError
+from potentials.minari_io import ADROIT_DATASETS
+
+__all__ = [
+    "CollectRefused",
+    "LEVEL_FRACTIONS",
+    "TINY_LEVELS",
+    "check_budgets",
+    "check_collectable",
+    "default_budgets",
+]
+
+LEVEL_FRACTIONS = {"simple": 1 / 12, "medium": 1 / 3, "expert": 1.0}
+# Tiny levels: action = scale * uniform(low, high); "tiny" cycles through the three.
+TINY_LEVELS = {
+    "tiny-random": (1.0,),
+    "tiny-damped": (0.1,),
+    "tiny-still": (0.02,),
+    "tiny": (1.0, 0.1, 0.02),
+}
+
+
+class CollectRefused(UserError):
+    """The task cannot be collected with this tool (the Adroit hands)."""
+
+
+def check_collectable(base_id: str) -> None:
+    """Raise :class:`CollectRefused` for tasks SAC cannot learn from scratch here (Adroit)."""
+    if base_id in ADROIT_DATASETS:
+        ids = ADROIT_DATASETS[base_id]
+        raise CollectRefused(
+            f"potentials.collect does not make {base_id} data: SAC does not learn the "
+            "Adroit hand tasks from scratch at these budgets (sparse success, 24-30 "
+            "actuated joints), so the levels would all be failures. Use the D4RL Adroit "
+            f"datasets instead: {', '.join(ids)}. Where Minari's remote is reachable:\n  "
+            f"python -m potentials.collect --download {' '.join(ids)}"
+        )
+
+
+def default_budgets(levels: Sequence[str], steps: int) -> list[int]:
+    """One budget per level: simple/medium/expert are 1/12, 1/3, 1 of ``steps``; else linear."""
+    if all(lv in LEVEL_FRACTIONS for lv in levels):
+        return [max(1, round(steps * LEVEL_FRACTIONS[lv])) for lv in levels]
+    return [round(steps * (i + 1) / len(levels)) for i in range(len(levels))]
+
+
+def check_budgets(levels: Sequence[str], budgets: Sequence[int]) -> None:
+    """One positive budget per level, strictly increasing (each level a later snapshot)."""
+    if len(budgets) != len(levels):
+        raise UserError(
+            f"{len(levels)} levels {list(levels)} but {len(budgets)} budgets {list(budgets)}."
+        )
+    if any(b2 <= b1 for b1, b2 in zip(budgets, budgets[1:], strict=False)) or budgets[0] <= 0:
+        raise UserError(
+            f"budgets must be positive and increasing with the levels: {list(budgets)}."
+        )

@@ -1,0 +1,85 @@
+"""What a SAC training run shows and logs: the tqdm bar and ``train_log.csv``."""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CsvLog", "make_bar", "make_progress_callback"]
+
+
+class CsvLog:
+    """train_log.csv: one row per finished training episode."""
+
+    FIELDS = ["timesteps", "episode_return", "episode_length", "mean_recent_return", "wall_s"]
+
+    def __init__(self, path: Path, resume_at: int, window: int = 10):
+        self.path, self.recent = path, deque(maxlen=window)
+        rows = []
+        if path.is_file():  # drop rows past the checkpoint we resume from
+            with path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["timesteps"]) <= resume_at]
+        with path.open("w", newline="") as f:
+            w = csv.DictWriter(f, self.FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+        self.recent.extend(float(r["episode_return"]) for r in rows[-window:])
+        self.t0 = time.time() - (float(rows[-1]["wall_s"]) if rows else 0.0)
+
+    def add(self, timesteps: int, ret: float, length: int) -> float:
+        self.recent.append(ret)
+        mean = float(np.mean(self.recent))
+        with self.path.open("a", newline="") as f:
+            csv.writer(f).writerow(
+                [timesteps, f"{ret:.3f}", length, f"{mean:.3f}", f"{time.time() - self.t0:.1f}"]
+            )
+        return mean
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.recent)) if self.recent else float("nan")
+
+
+def make_bar(enabled: bool, done: int, total: int, desc: str) -> Any:
+    """A tqdm bar, or None when disabled or already done."""
+    if not enabled or done >= total:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        initial=done,
+        unit="step",
+        desc=desc,
+        # Rare refreshes when logging to a file, so the log stays readable.
+        mininterval=1.0 if sys.stderr.isatty() else 30.0,
+        dynamic_ncols=True,
+    )
+
+
+def make_progress_callback(bar: Any, log: CsvLog) -> Any:
+    """An SB3 callback that feeds ``bar`` and ``log`` at the end of each episode."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Progress(BaseCallback):
+        """tqdm bar (steps, recent mean return) and the CSV log."""
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", []):
+                if "episode" in info:
+                    mean = log.add(
+                        self.num_timesteps, float(info["episode"]["r"]), int(info["episode"]["l"])
+                    )
+                    if bar is not None:
+                        bar.set_postfix(ret=f"{mean:.0f}", refresh=False)
+            if bar is not None:
+                bar.update(self.num_timesteps - bar.n)
+            return True
+
+    return Progress()

@@ -1,0 +1,146 @@
+"""``collect_sac``: validate, train to the budgets (resumable), record the levels, write."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from confounded_envs.errors import UserError
+from potentials.collect.common import log, returns
+from potentials.collect.levels import check_budgets, check_collectable, default_budgets
+from potentials.collect.snapshots import record_levels, write_sac_levels
+from potentials.collect.train import train_to_budgets
+from potentials.collect.workdir import SacRun, load_state
+
+__all__ = ["collect_sac"]
+
+
+def _positive(**values: int | None) -> None:
+    for name, v in values.items():
+        if v is not None and v <= 0:
+            raise UserError(f"{name} must be > 0, got {v}.")
+
+
+def _validate(
+    base_id: str,
+    levels: Sequence[str],
+    budgets: Sequence[int] | None,
+    steps: int,
+    out_dir: str | Path,
+    **kw: Any,
+) -> SacRun:
+    """Every setting checked before anything is written; the run's :class:`SacRun`."""
+    check_collectable(base_id)
+    levels = list(levels)
+    if not levels:
+        raise UserError("no levels given.")
+    _positive(
+        steps=steps,
+        steps_per_level=kw["steps_per_level"],
+        episodes_per_level=kw["episodes_per_level"],
+        checkpoint_every=kw["checkpoint_every"],
+        ref_episodes=kw["ref_episodes"],
+        max_episode_steps=kw["max_episode_steps"],
+    )
+    budgets = list(budgets) if budgets else default_budgets(levels, steps)
+    check_budgets(levels, budgets)
+    max_episode_steps, learning_starts = kw["max_episode_steps"], kw["learning_starts"]
+    sac_kwargs: dict[str, Any] = {"buffer_size": min(1_000_000, budgets[-1])}
+    if learning_starts is not None:
+        if learning_starts < 0:
+            raise UserError(f"learning_starts must be >= 0, got {learning_starts}.")
+        sac_kwargs["learning_starts"] = learning_starts
+    return SacRun(
+        base_id=base_id,
+        levels=levels,
+        budgets=budgets,
+        # episodes_per_level, when given, wins: record exactly that many.
+        steps_per_level=None if kw["episodes_per_level"] is not None else kw["steps_per_level"],
+        episodes_per_level=kw["episodes_per_level"],
+        seed=kw["seed"],
+        work=Path(out_dir) / base_id,
+        checkpoint_every=kw["checkpoint_every"],
+        ref_episodes=kw["ref_episodes"],
+        env_kwargs={"max_episode_steps": max_episode_steps} if max_episode_steps else {},
+        sac_kwargs=sac_kwargs,
+    )
+
+
+def _level_summary(recorded: dict[str, list[dict]], run: SacRun) -> dict[str, dict]:
+    return {
+        lv: {
+            "budget": b,
+            "episodes": len(recorded[lv]),
+            "steps": int(sum(len(e["rewards"]) for e in recorded[lv])),
+            "mean_return": float(returns(recorded[lv]).mean()),
+        }
+        for lv, b in zip(run.levels, run.budgets, strict=True)
+    }
+
+
+def collect_sac(
+    base_id: str,
+    levels: Sequence[str] = ("simple", "medium", "expert"),
+    budgets: Sequence[int] | None = None,
+    steps: int = 120_000,
+    steps_per_level: int | None = 100_000,
+    episodes_per_level: int | None = None,
+    seed: int = 0,
+    out_dir: str | Path = "runs/collect",
+    checkpoint_every: int = 10_000,
+    threads: int = 1,
+    learning_starts: int | None = None,
+    max_episode_steps: int | None = None,
+    ref_episodes: int = 100,
+    overwrite: bool = False,
+    stop_after_steps: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train the full-state SAC behaviour policy, record the levels, write the datasets.
+
+    Resumable: rerun with the same arguments after a kill. ``stop_after_steps`` stops
+    (as a kill would) after the first checkpoint at or past that many steps (tests).
+    Returns a summary: ``resumed_from``, ``timesteps``, ``datasets``, ``work_dir``, ``levels``.
+
+    Raises:
+        UserError: a setting out of range, or a work dir made with other settings.
+    """
+    import torch
+
+    _positive(threads=threads)
+    run = _validate(
+        base_id,
+        levels,
+        budgets,
+        steps,
+        out_dir,
+        steps_per_level=steps_per_level,
+        episodes_per_level=episodes_per_level,
+        seed=seed,
+        checkpoint_every=checkpoint_every,
+        learning_starts=learning_starts,
+        max_episode_steps=max_episode_steps,
+        ref_episodes=ref_episodes,
+    )
+    torch.set_num_threads(threads)
+    state = load_state(run)
+    run.work.mkdir(parents=True, exist_ok=True)
+    trained = train_to_budgets(run, state, progress, stop_after_steps)
+    summary: dict[str, Any] = {
+        "resumed_from": trained.resumed_from,
+        "timesteps": trained.timesteps,
+        "work_dir": run.work,
+        "datasets": [],
+        "levels": {},
+    }
+    if trained.stopped:
+        log(f"stopped after {trained.timesteps} steps (--stop-after-steps); rerun to resume")
+        return summary
+    env = gym.make(base_id, **run.env_kwargs)
+    recorded, meta = record_levels(run, env, state)
+    summary["levels"] = _level_summary(recorded, run)
+    summary["datasets"] = write_sac_levels(run, env, recorded, meta, overwrite)
+    return summary

@@ -1,0 +1,65 @@
+"""Writing recorded levels as Minari datasets, with reference scores and provenance."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+
+from potentials.collect.common import AUTHOR, command, log, returns
+from potentials.minari_io import dataset_id, datasets_root, is_local, write_dataset
+
+__all__ = ["write_levels"]
+
+
+def write_levels(
+    base_id: str,
+    env: gym.Env,
+    recorded: dict[str, list[dict]],
+    level_meta: dict[str, dict[str, Any]],
+    ref_min: float,
+    ref_episodes: int,
+    algorithm: Callable[[str], str],
+    description: Callable[[str], str],
+    overwrite: bool,
+) -> list[str]:
+    """Write one dataset per level; ``ref_max_score`` is the best level's mean return."""
+    means = {lv: float(returns(eps).mean()) for lv, eps in recorded.items()}
+    ref_max = max(means.values())
+    written = []
+    for lv, eps in recorded.items():
+        ds_id = dataset_id(base_id, lv)
+        written.append(ds_id)
+        if is_local(ds_id) and not overwrite:
+            log(f"{ds_id} already exists, kept (--overwrite replaces it)")
+            continue
+        rets = returns(eps)
+        meta = {
+            "level": lv,
+            "ref_episodes": ref_episodes,
+            "ref_max_score_from": f"best level's mean return ({max(means, key=means.get)})",
+            "ref_min_score_from": f"uniform random policy, mean over {ref_episodes} episodes",
+            "mean_return": float(rets.mean()),
+            "std_return": float(rets.std()),
+            "full_observation": True,
+            "command": command(),
+            **level_meta[lv],
+        }
+        write_dataset(
+            ds_id,
+            eps,
+            env,
+            algorithm_name=algorithm(lv),
+            description=description(lv),
+            author=AUTHOR,
+            ref_min_score=ref_min,
+            ref_max_score=ref_max,
+            metadata=meta,
+            overwrite=overwrite,
+        )
+        log(
+            f"wrote {ds_id}: {len(eps)} episodes, {sum(len(e['rewards']) for e in eps)} steps, "
+            f"return {rets.mean():.1f} +- {rets.std():.1f} -> {datasets_root()}"
+        )
+    return written

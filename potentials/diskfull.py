@@ -1,0 +1,63 @@
+"""A full disk as one clear error: which file, that the disk is full, and what to do.
+
+Without this a full disk shows as ``RuntimeError: [enforce fail at
+inline_container.cc:672]`` (torch.save), a ``SafetensorError`` mentioning
+``StorageFull`` (safetensors) or ``OSError: [Errno 28]`` (json, csv, numpy, SB3),
+and leaves a half-written ``.tmp`` file behind.
+
+Example:
+    >>> with disk_full_is_user_error(path, cleanup=[tmp]):  # doctest: +SKIP
+    ...     torch.save(state, tmp)
+"""
+
+from __future__ import annotations
+
+import errno
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from confounded_envs.errors import UserError
+
+__all__ = ["DiskFullError", "is_disk_full", "disk_full_is_user_error"]
+
+# How each writer words ENOSPC when it does not raise an OSError with errno 28.
+_MARKERS = (
+    "No space left on device",
+    "StorageFull",  # safetensors (Rust io::ErrorKind)
+    "inline_container",  # torch.save's zip writer
+    "file write failed",  # torch.save's zip writer, other versions
+    "Disk quota exceeded",
+)
+
+
+class DiskFullError(UserError):
+    """A write failed because the disk (or the user's quota) is full."""
+
+
+def is_disk_full(error: BaseException) -> bool:
+    """Whether ``error`` is a writer's way of saying the disk is full."""
+    if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
+        return True
+    return any(m in str(error) for m in _MARKERS)
+
+
+@contextmanager
+def disk_full_is_user_error(path: str | Path, cleanup: Iterable[str | Path] = ()) -> Iterator[None]:
+    """Turn a disk-full error inside the block into :class:`DiskFullError` naming ``path``.
+
+    ``cleanup``: partial files to delete when that happens (the ``.tmp`` being written), so
+    the next run does not trip over them. Any other error passes through unchanged.
+    """
+    try:
+        yield
+    except Exception as e:
+        if not is_disk_full(e):
+            raise
+        for p in cleanup:
+            Path(p).unlink(missing_ok=True)
+        where = Path(path).resolve().parent
+        raise DiskFullError(
+            f"disk full: could not write {path} ({type(e).__name__}: {e}). Free space on "
+            f"the disk of {where} (df -h {where}) and rerun the same command to resume."
+        ) from e
