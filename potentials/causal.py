@@ -25,9 +25,12 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 
+from confounded_envs.errors import UserError
+from potentials.hyperparams import check_config
 from potentials.nets import HeadsMLP, TanhGaussian, polyak_update
 from potentials.normalisation import OfflineArrays
 from potentials.training import FitOutput, Phase, Trainer, minibatches
@@ -89,6 +92,32 @@ class CausalConfig:
     and speed in docs/performance.md"""
     seed: int = 0
     """seed of every random draw"""
+
+    RANGES: ClassVar[dict[str, str]] = {
+        "gamma": "unit",
+        **dict.fromkeys(
+            ["model_epochs", "value_epochs", "batch_size", "target_update_every", "hidden"],
+            "positive_int",
+        ),
+        **dict.fromkeys(["value_layers", "model_layers", "n_alternatives"], "positive_int"),
+        **dict.fromkeys(["policy_lr", "model_lr", "value_lr"], "positive"),
+        "weight_decay": "nonnegative",
+        "tau": "rate",
+        "min_action_gap": "nonnegative",
+        "log_density_min": "finite",
+        "log_density_max": "finite",
+        "val_fraction": "fraction",
+        "seed": "nonnegative_int",
+    }
+    """the range of each numeric field (:mod:`potentials.hyperparams`)"""
+
+    def __post_init__(self) -> None:
+        check_config(self)
+        if not self.log_density_min < self.log_density_max:
+            raise UserError(
+                f"bad CausalConfig: log_density_min ({self.log_density_min}) must be below "
+                f"log_density_max ({self.log_density_max})"
+            )
 
 
 @dataclass

@@ -24,10 +24,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 from torch import nn
 
+from potentials.hyperparams import check_config
 from potentials.nets import LOG_STD_BOUNDS, HeadsMLP, TanhGaussian, export_sequential, polyak_update
 from potentials.normalisation import OfflineArrays
 from potentials.training import FitOutput, Phase, Trainer, minibatches
@@ -77,6 +79,24 @@ class CQLConfig:
     """fixed noise samples exported to estimate E_x Q(s, x) in the potential"""
     seed: int = 0
     """seed of every random draw"""
+
+    RANGES: ClassVar[dict[str, str]] = {
+        "gamma": "unit",
+        **dict.fromkeys(
+            ["epochs", "batch_size", "hidden", "layers", "n_action_samples", "potential_samples"],
+            "positive_int",
+        ),
+        **dict.fromkeys(["actor_lr", "critic_lr", "alpha_lr", "cql_temperature"], "positive"),
+        "tau": "rate",
+        "alpha": "nonnegative",
+        "target_entropy": "finite",
+        "cql_alpha": "nonnegative",
+        "seed": "nonnegative_int",
+    }
+    """the range of each numeric field (:mod:`potentials.hyperparams`)"""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 class _Temperature(nn.Module):

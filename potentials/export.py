@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import confounded_envs
-from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
+from confounded_envs.checkpoints import CheckpointMetadata, checkpoint_paths, save_checkpoint
+from potentials.diskfull import disk_full_is_user_error
 from potentials.normalisation import Normaliser, RewardScale
 from potentials.training import FitOutput
 
@@ -61,5 +62,8 @@ def write_checkpoint(
         created=datetime.now(timezone.utc).isoformat(timespec="seconds")
         + f" on {platform.node() or 'unknown'}",
     )
-    weights, _ = save_checkpoint(checkpoint_stem(out_dir, tr.env_id, method), fit.tensors, meta)
+    stem = checkpoint_stem(out_dir, tr.env_id, method)
+    # A half-written pair would only fail its sha256 check later: delete it, say why.
+    with disk_full_is_user_error(stem.with_suffix(".safetensors"), cleanup=checkpoint_paths(stem)):
+        weights, _ = save_checkpoint(stem, fit.tensors, meta)
     return weights

@@ -30,6 +30,12 @@ from typing import Any
 import numpy as np
 import yaml
 
+from confounded_envs.argtypes import positive_int
+from confounded_envs.errors import UserError, run_cli
+from potentials.diskfull import disk_full_is_user_error
+from potentials.helpformat import DefaultsHelpFormatter
+from potentials.hyperparams import argtype, check_config
+
 __all__ = ["METHOD_SPECS", "fit", "evaluate_checkpoint", "main"]
 
 # method -> (module, config class, fit function); imported lazily (torch is heavy).
@@ -40,9 +46,16 @@ METHOD_SPECS = {
 }
 
 
+PROG = "python -m potentials.fit"
+DESCRIPTION = (
+    "Fit a potential from offline data: writes <out>/<env>/<method>.{safetensors,json}, which "
+    "gym.make(env, shaping=...) loads. Rerun the same command to resume a killed fit."
+)
+
+
 def method(name: str) -> tuple[type, Callable]:
     if name not in METHOD_SPECS:
-        raise ValueError(f"unknown method {name!r}; choose one of {list(METHOD_SPECS)}")
+        raise UserError(f"unknown method {name!r}; choose one of {list(METHOD_SPECS)}")
     mod, cfg, fn = METHOD_SPECS[name]
     m = importlib.import_module(mod)
     return getattr(m, cfg), getattr(m, fn)
@@ -64,17 +77,22 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+def _help(doc: str) -> str:
+    # Field docs are reST; --help is plain text, and argparse %-formats help strings.
+    return doc.replace("``", "").replace("%", "%%")
+
+
 def _add_config_flags(p: argparse.ArgumentParser, cls: type) -> None:
     g = p.add_argument_group(f"{cls.__name__} (the method's hyperparameters)")
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
         flag = "--" + f.name.replace("_", "-")
-        default = f.default
-        help_ = docs.get(f.name, "")
+        default, help_ = f.default, _help(docs.get(f.name, f.name.replace("_", " ")))
         if isinstance(default, bool):
             g.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_)
         else:
-            kind = type(default) if default is not None else float
+            # The field's range (e.g. epochs > 0) is checked here, as a usage error.
+            kind = argtype(cls.RANGES[f.name]) if f.name in cls.RANGES else type(default)
             g.add_argument(flag, type=kind, default=default, help=help_)
 
 
@@ -83,12 +101,15 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
     pre.add_argument("--method", default="causal")
     known, _ = pre.parse_known_args(argv)
     p = argparse.ArgumentParser(
-        prog="python -m potentials.fit",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog=PROG, description=DESCRIPTION, formatter_class=DefaultsHelpFormatter
     )
     p.add_argument("--env", required=True, help="confounded env ID, e.g. ConfoundedHopper-v5-mask2")
-    p.add_argument("--method", choices=list(METHOD_SPECS), default="causal", help="potential")
+    p.add_argument(
+        "--method",
+        choices=list(METHOD_SPECS),
+        default="causal",
+        help="the potential: causal upper bound, CQL or T-REX",
+    )
     p.add_argument(
         "--dataset",
         action="append",
@@ -110,7 +131,13 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
         help="add the checkpoint to a registry file (no value: the user registry)",
     )
     p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument(
+        "--threads",
+        type=positive_int,
+        default=1,
+        help="torch CPU threads; 1 is the fastest on a shared or busy machine (2 threads on a "
+        "loaded 2-core machine ran 7-10x slower than 1); raise it on an idle many-core one",
+    )
     p.add_argument("--download", action="store_true", help="try Minari's remote for missing data")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     cls, _ = method(known.method if known.method in METHOD_SPECS else "causal")
@@ -175,6 +202,7 @@ def fit(
     from potentials.transitions import load_transitions
 
     _, fit_fn = method(method_name)
+    check_config(cfg)  # before any file is written, also for a config changed in place
     tr = load_transitions(dataset_ids, env_id, download=download)
     arrays, norm, scale = normalise(tr)
     run_dir = checkpoint_stem(out, env_id, method_name).with_suffix(".run")
@@ -185,13 +213,19 @@ def fit(
     )
     weights = write_checkpoint(out, **kw)
     metrics = evaluate_checkpoint(weights, tr, scale, gamma)
-    (run_dir / "evaluation.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    with disk_full_is_user_error(run_dir / "evaluation.json"):
+        (run_dir / "evaluation.json").write_text(json.dumps(metrics, indent=2) + "\n")
     # Second write: the same weights with the evaluation in the metadata.
     write_checkpoint(out, **kw, metrics={"evaluation": metrics, "command": command})
     return weights, metrics
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI: a user mistake is one ``error:`` line and exit 2, a bug a traceback."""
+    return run_cli(lambda: _main(argv), PROG)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args, cfg = parse_args(argv)
     import torch
 
@@ -199,23 +233,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     from potentials.training import resolve_device
 
     torch.set_num_threads(args.threads)
-    if resolve_device(args.device).type != "cpu":
-        torch.set_default_device(resolve_device(args.device))
-    command = "python -m potentials.fit " + " ".join(sys.argv[1:] if argv is None else list(argv))
-    try:
-        weights, metrics = fit(
-            args.env,
-            args.method,
-            args.dataset,
-            cfg,
-            args.out,
-            progress=not args.no_progress,
-            download=args.download,
-            command=command,
-        )
-    except (ValueError, FileNotFoundError) as e:  # bad input: the message says what to do
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    device = resolve_device(args.device)
+    if device.type != "cpu":
+        torch.set_default_device(device)
+    command = f"{PROG} " + " ".join(sys.argv[1:] if argv is None else list(argv))
+    weights, metrics = fit(
+        args.env,
+        args.method,
+        args.dataset,
+        cfg,
+        args.out,
+        progress=not args.no_progress,
+        download=args.download,
+        command=command,
+    )
     print(f"wrote {weights} and {weights.with_suffix('.json')}")
     print(json.dumps(metrics, indent=2))
     if args.register:

@@ -26,18 +26,27 @@ from typing import Any
 import torch
 from torch import nn
 
+from confounded_envs.errors import UserError
+from potentials.diskfull import disk_full_is_user_error
+
 __all__ = ["FitOutput", "Phase", "Trainer", "resolve_device", "ConfigMismatch", "minibatches"]
 
 
-class ConfigMismatch(ValueError):
+class ConfigMismatch(UserError):
     """The run directory holds a fit made with another configuration."""
 
 
 def resolve_device(device: str = "auto") -> torch.device:
-    """``"auto"``: CUDA when present, else CPU."""
+    """``"auto"``: CUDA when present, else CPU; a UserError for a bad or absent device."""
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        raise UserError(f"unknown device {device!r}; use auto, cpu or cuda.") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UserError(f"device {device!r} asked for, but torch sees no CUDA device.")
+    return dev
 
 
 @dataclass
@@ -163,7 +172,8 @@ class Trainer:
             "best": best,
         }
         tmp = snap.with_suffix(".pt.tmp")
-        torch.save(state, tmp)
+        with disk_full_is_user_error(snap, cleanup=[tmp]):
+            torch.save(state, tmp)
         os.replace(tmp, snap)  # atomic: a kill mid-write leaves the previous snapshot
 
     def _load(self, snap: Path, phase: Phase):
@@ -177,7 +187,8 @@ class Trainer:
 
     def _write_csv(self, name: str, history: list[dict[str, float]]) -> None:
         keys = list(dict.fromkeys(k for row in history for k in row))
-        with open(self.run_dir / f"{name}.csv", "w", newline="") as f:
+        path = self.run_dir / f"{name}.csv"
+        with disk_full_is_user_error(path), open(path, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=keys)
             w.writeheader()
             w.writerows(history)

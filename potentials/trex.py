@@ -30,10 +30,13 @@ from __future__ import annotations
 import copy
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
 
+from confounded_envs.errors import UserError
+from potentials.hyperparams import check_config
 from potentials.nets import HeadsMLP
 from potentials.normalisation import OfflineArrays
 from potentials.training import FitOutput, Phase, Trainer
@@ -69,6 +72,22 @@ class TREXConfig:
     """export (r - mean) / std over the data's states, so beta=1 is on the reward scale"""
     seed: int = 0
     """seed of every random draw"""
+
+    RANGES: ClassVar[dict[str, str]] = {
+        **dict.fromkeys(
+            ["epochs", "n_pairs", "snippet_length", "batch_pairs", "hidden", "layers"],
+            "positive_int",
+        ),
+        "n_val_pairs": "positive_int",
+        "lr": "positive",
+        "weight_decay": "nonnegative",
+        "val_fraction": "fraction",
+        "seed": "nonnegative_int",
+    }
+    """the range of each numeric field (:mod:`potentials.hyperparams`)"""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 @dataclass
@@ -111,7 +130,7 @@ def sample_pairs(eps: Episodes, n: int, snippet_length: int, gen: torch.Generato
     Row indices of padded steps repeat the snippet's first row (masked out).
     """
     if not eps.ranked():
-        raise ValueError("T-REX needs episodes with different returns to rank")
+        raise UserError("T-REX needs episodes with different returns to rank")
     i, j = _distinct_pairs(eps.ret, n, gen)
     swap = eps.ret[i] > eps.ret[j]
     worse, better = torch.where(swap, j, i), torch.where(swap, i, j)
