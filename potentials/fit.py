@@ -36,7 +36,7 @@ from potentials.diskfull import disk_full_is_user_error
 from potentials.helpformat import DefaultsHelpFormatter
 from potentials.hyperparams import argtype, check_config
 
-__all__ = ["METHOD_SPECS", "fit", "evaluate_checkpoint", "main"]
+__all__ = ["METHOD_SPECS", "build_parser", "fit", "evaluate_checkpoint", "main"]
 
 # method -> (module, config class, fit function); imported lazily (torch is heavy).
 METHOD_SPECS = {
@@ -96,10 +96,8 @@ def _add_config_flags(p: argparse.ArgumentParser, cls: type) -> None:
             g.add_argument(flag, type=kind, default=default, help=help_)
 
 
-def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--method", default="causal")
-    known, _ = pre.parse_known_args(argv)
+def build_parser(method_name: str = "causal") -> argparse.ArgumentParser:
+    """The CLI's parser, with the flags of ``method_name``'s config."""
     p = argparse.ArgumentParser(
         prog=PROG, description=DESCRIPTION, formatter_class=DefaultsHelpFormatter
     )
@@ -140,9 +138,18 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
     )
     p.add_argument("--download", action="store_true", help="try Minari's remote for missing data")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    cls, _ = method(known.method if known.method in METHOD_SPECS else "causal")
-    _add_config_flags(p, cls)
-    args = p.parse_args(argv)
+    _add_config_flags(p, method(method_name)[0])
+    return p
+
+
+def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
+    """(the flags, the method's config made from them)."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--method", default="causal")
+    known, _ = pre.parse_known_args(argv)
+    name = known.method if known.method in METHOD_SPECS else "causal"
+    args = build_parser(name).parse_args(argv)
+    cls, _ = method(name)
     fields = {f.name for f in dataclasses.fields(cls)}
     cfg = cls(**{k: v for k, v in vars(args).items() if k in fields})
     return args, cfg

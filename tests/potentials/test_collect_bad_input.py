@@ -1,0 +1,175 @@
+"""Bad input to ``python -m potentials.collect``, a full disk, and the help of both CLIs."""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import json
+
+import numpy as np
+import pytest
+
+from confounded_envs.errors import UserError
+from potentials import collect
+from potentials.collect.cache import load_episodes, save_episodes
+from potentials.collect.cli import parser as collect_parser
+from potentials.collect.common import atomic_json
+from potentials.diskfull import DiskFullError, disk_full_is_user_error, is_disk_full
+from potentials.fit import METHOD_SPECS, build_parser
+from potentials.fit import parse_args as fit_parse_args
+
+PROG = "python -m potentials.collect"
+
+
+@pytest.mark.parametrize(
+    "flag, value",
+    [
+        ("--steps", "0"),
+        ("--budgets", "100,-5"),
+        ("--budgets", "1e3"),
+        ("--threads", "0"),
+        ("--checkpoint-every", "0"),
+        ("--steps-per-level", "-1"),
+        ("--episodes-per-level", "0"),
+        ("--seed", "-1"),
+        ("--learning-starts", "-1"),
+        ("--max-episode-steps", "0"),
+        ("--ref-episodes", "x"),
+    ],
+)
+def test_bad_flag_is_one_usage_line(flag, value, minari_tmp, tmp_path, capsys):
+    args = ["--task", "Hopper-v5", "--out-dir", str(tmp_path / "work"), flag, value]
+    with pytest.raises(SystemExit) as e:
+        collect.main(args)
+    assert e.value.code == 2
+    assert f"error: argument {flag}: must be" in capsys.readouterr().err
+    assert not (tmp_path / "work").exists() and list(minari_tmp.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        ([], "--task is required"),
+        (["--task", "Hopper-v5", "--tiny", "--levels", "tiny-fast"], "unknown tiny levels"),
+        (["--task", "Hopper-v5", "--budgets", "400,200", "--levels", "a,b"], "increasing"),
+        (["--task", "Hopper-v5", "--budgets", "100", "--levels", "a,b"], "2 levels"),
+    ],
+)
+def test_user_mistake_is_one_error_line(args, message, minari_tmp, tmp_path, capsys):
+    assert collect.main([*args, "--out-dir", str(tmp_path / "work")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"{PROG}: error: ") and message in err[0]
+    assert not (tmp_path / "work").exists()
+
+
+@pytest.mark.parametrize(
+    "kw", [{"threads": 0}, {"checkpoint_every": 0}, {"steps_per_level": -5}, {"steps": 0}]
+)
+def test_collect_sac_refuses_bad_settings_before_the_work_dir(kw, tmp_path):
+    with pytest.raises(UserError, match="must be > 0"):
+        collect.collect_sac("Hopper-v5", out_dir=tmp_path / "work", **kw)
+    assert not (tmp_path / "work").exists()
+
+
+def test_refusals_are_user_errors():
+    assert issubclass(collect.CollectRefused, UserError)
+    from potentials.minari_io import DatasetExistsError, DatasetNotFoundError
+
+    assert issubclass(DatasetNotFoundError, UserError)
+    assert issubclass(DatasetNotFoundError, FileNotFoundError)
+    assert issubclass(DatasetExistsError, FileExistsError)
+    from potentials.transitions import resolve_env
+
+    with pytest.raises(UserError, match="unknown env ID"):
+        resolve_env("ConfoundedNope-v0")
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 64 vs 0"),
+        RuntimeError("PytorchStreamWriter failed writing file data/0: file write failed"),
+        OSError(errno.ENOSPC, "No space left on device"),
+        Exception("Error while serializing: IoError(Os { code: 28, kind: StorageFull, ...})"),
+    ],
+)
+def test_disk_full_is_recognised(error, tmp_path):
+    assert is_disk_full(error)
+    tmp = tmp_path / "x.tmp"
+    tmp.write_text("partial")
+    with pytest.raises(DiskFullError, match="disk full: could not write .*x.json") as e:
+        with disk_full_is_user_error(tmp_path / "x.json", cleanup=[tmp]):
+            raise error
+    assert not tmp.exists() and isinstance(e.value, UserError)
+
+
+def test_other_errors_pass_through(tmp_path):
+    assert not is_disk_full(OSError(errno.EACCES, "Permission denied"))
+    with pytest.raises(PermissionError):
+        with disk_full_is_user_error(tmp_path / "x"):
+            raise PermissionError(errno.EACCES, "Permission denied")
+
+
+def _episode(T: int = 3) -> dict:
+    return {
+        "observations": np.arange((T + 1) * 2, dtype=np.float64).reshape(T + 1, 2),
+        "actions": np.zeros((T, 1), np.float32),
+        "rewards": np.ones(T),
+        "terminations": np.zeros(T, bool),
+        "truncations": np.eye(1, T, T - 1, dtype=bool)[0],
+        "seed": 4,
+    }
+
+
+def test_episode_cache_round_trip_and_disk_full(tmp_path, monkeypatch):
+    path, want = tmp_path / "episodes_a_10.npz", {"steps": 3}
+    save_episodes(path, [_episode(), _episode(2)], want)
+    eps = load_episodes(path, want)
+    assert [len(e["rewards"]) for e in eps] == [3, 2] and eps[1]["seed"] == 4
+    np.testing.assert_array_equal(eps[1]["observations"], _episode(2)["observations"])
+    assert load_episodes(path, {"steps": 4}) is None  # other settings: not this cache
+
+    def full(file, **arrays):
+        with open(file, "wb") as f:
+            f.write(b"partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(np, "savez", full)
+    with pytest.raises(DiskFullError, match="episodes_b_10.npz"):
+        save_episodes(tmp_path / "episodes_b_10.npz", [_episode()], want)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["episodes_a_10.npz"]
+
+
+def test_atomic_json_disk_full_leaves_the_old_file(tmp_path, monkeypatch):
+    path = tmp_path / "state.json"
+    atomic_json(path, {"timesteps": 100})
+
+    def full(self, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(type(path), "write_text", full)
+    with pytest.raises(DiskFullError, match="state.json"):
+        atomic_json(path, {"timesteps": 200})
+    monkeypatch.undo()
+    assert json.loads(path.read_text()) == {"timesteps": 100}
+    assert not path.with_suffix(".tmp").exists()
+
+
+def _parsers() -> list[argparse.ArgumentParser]:
+    return [collect_parser(), *(build_parser(m) for m in METHOD_SPECS)]
+
+
+def test_every_flag_has_help_and_clean_defaults():
+    for p in _parsers():
+        text = p.format_help()
+        for action in p._actions:
+            if action.help is not argparse.SUPPRESS:
+                assert action.help, f"{p.prog}: {action.option_strings} has no help"
+        assert "``" not in text and "(default: None)" not in text and "(default: False)" not in text
+    fit_help = _parsers()[1].format_help()
+    assert "(default: 1028)" in fit_help and "--threads" in fit_help
+
+
+def test_fit_threads_default_is_one():
+    args, _ = fit_parse_args(["--env", "E", "--dataset", "d"])
+    assert args.threads == 1
