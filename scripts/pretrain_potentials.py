@@ -22,6 +22,7 @@ from pathlib import Path
 
 import yaml
 
+from confounded_envs.argtypes import positive_int
 from confounded_envs.checkpoints import sha256_file
 from confounded_envs.registry import PACKAGE_DIR, package_registry
 from potentials import checkpoint_report, fit
@@ -111,7 +112,9 @@ def fit_one(env_id: str, method: str, budget: str, threads: int) -> None:
         *TASK_ARGS.get((base_of(env_id), method), []),
     ]
     print("python -m potentials.fit " + " ".join(argv), flush=True)
-    fit.main(argv)
+    rc = fit.main(argv)
+    if rc:  # stop: the registry must not list a checkpoint that was not written
+        raise SystemExit(f"potentials.fit failed (exit {rc}) for {env_id} {method}")
 
 
 def write_registry_section(registry: Path = ROOT / "registry.yaml") -> dict:
@@ -136,9 +139,11 @@ def write_registry_section(registry: Path = ROOT / "registry.yaml") -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", action="append", default=[], help="confounded ID (repeat)")
-    p.add_argument("--methods", default="causal,cql,trex")
+    p.add_argument("--methods", default="causal,cql,trex", help="comma-separated methods")
     p.add_argument("--budget", choices=list(BUDGETS), default="small")
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--threads", type=positive_int, default=1, help="torch threads per fit (1: see fit --help)"
+    )
     p.add_argument("--register", action="store_true", help="update registry.yaml and the doc")
     args = p.parse_args()
     os.chdir(ROOT)  # the commands recorded in the metadata use paths relative to the repo
