@@ -1,4 +1,4 @@
-"""``python -m potentials.demo``: the whole path on a small embedded default, in about a minute.
+"""``python -m potentials.demo``: the whole path on a small embedded default, in under a minute.
 
 1. make three tiny Hopper datasets of different quality (scripted policies that
    see the full state) in a temporary Minari directory;
@@ -6,7 +6,8 @@
 3. load it through ``gym.make(..., shaping=<checkpoint>)`` and run a short
    SB3 SAC ``learn`` on the shaped, confounded env, logging the true return.
 
-No server, no download. Pass ``--out DIR`` to keep the files.
+No server, no download. Pass ``--out DIR`` to keep the files. It prints its wall
+time at the end: about 25 s on one core (most of it imports and the fit).
 """
 
 from __future__ import annotations
@@ -14,50 +15,65 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
+import time
 from pathlib import Path
 
+from confounded_envs.argtypes import positive_int
+from confounded_envs.errors import run_cli
+from potentials.helpformat import DefaultsHelpFormatter
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, default=None, help="keep datasets/checkpoint here")
-    p.add_argument("--sac-steps", type=int, default=500, help="SAC steps on the shaped env")
-    args = p.parse_args(argv)
-    import torch
+PROG = "python -m potentials.demo"
+ENV_ID = "ConfoundedHopper-v5-mask2"
+LEVELS = ["tiny-random", "tiny-damped", "tiny-still"]
 
-    torch.set_num_threads(1)
-    out = args.out or Path(tempfile.mkdtemp(prefix="confounded-demo-"))
-    os.environ["MINARI_DATASETS_PATH"] = str(out / "minari")
 
-    import gymnasium as gym
-    import numpy as np
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="The whole path in seconds: tiny data, a causal potential, SAC on the "
+        "shaped env.",
+        formatter_class=DefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "--out", type=Path, help="keep the datasets and checkpoint here (default: a temp dir)"
+    )
+    p.add_argument(
+        "--sac-steps", type=positive_int, default=500, help="SAC steps on the shaped env"
+    )
+    p.add_argument(
+        "--threads",
+        type=positive_int,
+        default=1,
+        help="torch CPU threads; 1 is fastest for these small networks, most of all on a "
+        "busy machine (more threads made it 7-10x slower)",
+    )
+    return p
 
-    import confounded_envs  # noqa: F401
+
+def _fit(out: Path) -> Path:
     from potentials.causal import CausalConfig
     from potentials.collect import collect_tiny
     from potentials.fit import fit
 
-    env_id = "ConfoundedHopper-v5-mask2"
-    levels = ["tiny-random", "tiny-damped", "tiny-still"]
     print(f"[1/3] tiny datasets in {out / 'minari'}")
-    ids = collect_tiny("Hopper-v5", levels, steps_per_level=2000, max_episode_steps=100)
-    print(f"[2/3] causal potential for {env_id} from {ids}")
+    ids = collect_tiny("Hopper-v5", LEVELS, steps_per_level=2000, max_episode_steps=100)
+    print(f"[2/3] causal potential for {ENV_ID} from {ids}")
     cfg = CausalConfig(model_epochs=5, value_epochs=10, batch_size=256)
-    weights, metrics = fit(env_id, "causal", ids, cfg, out / "checkpoints", progress=True)
+    weights, metrics = fit(ENV_ID, "causal", ids, cfg, out / "checkpoints", progress=True)
     for ds, m in metrics["per_dataset"].items():
         print(
             f"      {ds}: mean potential {m['mean_potential']:+.2f}, "
             f"mean return-to-go {m['mean_rtg']:+.2f}"
         )
-    print(f"[3/3] SAC on gym.make({env_id!r}, shaping={weights.name!r})")
-    from stable_baselines3 import SAC
+    return weights
 
-    env = gym.make(env_id, shaping=str(weights))
-    model = SAC("MlpPolicy", env, learning_starts=100, batch_size=64, seed=0, verbose=0)
-    model.learn(args.sac_steps)
+
+def _evaluate(env, model, steps: int = 1000) -> tuple[list[float], list[float]]:
+    """True and shaped returns of the deterministic policy over ``steps`` env steps."""
     returns, shaped = [], []
     obs, _ = env.reset(seed=123)
     ret = sret = 0.0
-    for _ in range(1000):
+    for _ in range(steps):
         obs, r, term, trunc, info = env.step(model.predict(obs, deterministic=True)[0])
         ret, sret = ret + info["original_reward"], sret + r
         if term or trunc:
@@ -65,12 +81,43 @@ def main(argv: list[str] | None = None) -> int:
             shaped.append(sret)
             ret = sret = 0.0
             obs, _ = env.reset()
+    return returns, shaped
+
+
+def _sac(weights: Path, sac_steps: int) -> None:
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3 import SAC
+
+    import confounded_envs  # noqa: F401  (registers the confounded IDs)
+
+    print(f"[3/3] SAC on gym.make({ENV_ID!r}, shaping={weights.name!r})")
+    env = gym.make(ENV_ID, shaping=str(weights))
+    model = SAC("MlpPolicy", env, learning_starts=100, batch_size=64, seed=0, verbose=0)
+    model.learn(sac_steps)
+    returns, shaped = _evaluate(env, model)
     print(
         f"      {len(returns)} eval episodes: true return {np.mean(returns):.1f}, "
         f"shaped return {np.mean(shaped):.1f}"
     )
-    print(f"done; files in {out}")
+
+
+def _run(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    out = args.out or Path(tempfile.mkdtemp(prefix="confounded-demo-"))
+    os.environ["MINARI_DATASETS_PATH"] = str(out / "minari")
+    weights = _fit(out)
+    _sac(weights, args.sac_steps)
+    print(f"done in {time.perf_counter() - t0:.0f} s; files in {out}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    return run_cli(lambda: _run(args), PROG)
 
 
 if __name__ == "__main__":
