@@ -14,6 +14,7 @@ This module imports neither torch nor stable-baselines3.
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -28,6 +29,7 @@ from minari.storage.datasets_root_dir import get_dataset_path
 
 from confounded_envs.errors import UserError
 from confounded_envs.registry import package_registry
+from potentials.diskfull import DiskFullError, disk_full_is_user_error
 
 __all__ = [
     "NAMESPACE",
@@ -276,20 +278,27 @@ def write_dataset(
     if not buffers:
         raise ValueError(f"no episodes to write for {dataset_id}.")
     spec = env if isinstance(env, str) else env.spec
-    dataset = minari.create_dataset_from_buffers(
-        dataset_id=dataset_id,
-        buffer=buffers,
-        env=spec,
-        eval_env=spec,
-        algorithm_name=algorithm_name,
-        author=author,
-        author_email="n/a",
-        code_permalink="potentials/collect/ (confounded-envs)",
-        ref_min_score=ref_min_score,
-        ref_max_score=ref_max_score,
-        num_episodes_average_score=int((metadata or {}).get("ref_episodes", 100)),
-        description=description,
-    )
-    if metadata:
-        dataset.storage.update_metadata(dict(metadata))
+    path = Path(get_dataset_path(dataset_id))
+    try:
+        with disk_full_is_user_error(path):
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=dataset_id,
+                buffer=buffers,
+                env=spec,
+                eval_env=spec,
+                algorithm_name=algorithm_name,
+                author=author,
+                author_email="n/a",
+                code_permalink="potentials/collect/ (confounded-envs)",
+                ref_min_score=ref_min_score,
+                ref_max_score=ref_max_score,
+                num_episodes_average_score=int((metadata or {}).get("ref_episodes", 100)),
+                description=description,
+            )
+            if metadata:
+                dataset.storage.update_metadata(dict(metadata))
+    except DiskFullError:
+        # A half-written dataset would look local and be kept by the next run.
+        shutil.rmtree(path, ignore_errors=True)
+        raise
     return minari.load_dataset(dataset_id)

@@ -114,7 +114,8 @@ class Trainer:
                 f"{self.run_dir} holds a fit on other data (datasets, mask or their contents "
                 "differ). Use another output directory, or delete it to start over."
             )
-        path.write_text(fingerprint + "\n")
+        with disk_full_is_user_error(path):
+            path.write_text(fingerprint + "\n")
 
     def _check_config(self, config: dict[str, Any]) -> None:
         path = self.run_dir / "config.json"
@@ -128,7 +129,8 @@ class Trainer:
                 f"{self.run_dir} holds a fit made with another configuration ({path}). "
                 "Use another output directory, or delete it to start over."
             )
-        path.write_text(text + "\n")
+        with disk_full_is_user_error(path):
+            path.write_text(text + "\n")
 
     def run(self, phase: Phase) -> list[dict[str, float]]:
         """Train ``phase`` to its last epoch (resuming if a snapshot exists)."""

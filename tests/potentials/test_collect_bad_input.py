@@ -173,3 +173,22 @@ def test_every_flag_has_help_and_clean_defaults():
 def test_fit_threads_default_is_one():
     args, _ = fit_parse_args(["--env", "E", "--dataset", "d"])
     assert args.threads == 1
+
+
+def test_disk_full_while_writing_a_dataset_leaves_no_half_dataset(minari_tmp, monkeypatch):
+    import minari
+
+    from potentials.minari_io import is_local, write_dataset
+
+    def full(dataset_id, **kw):
+        (minari_tmp / "confounded" / "hopper" / "z-v0" / "data").mkdir(parents=True)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", full)
+    ep = {**_episode(), "observations": np.zeros((4, 11)), "actions": np.zeros((3, 3))}
+    with pytest.raises(DiskFullError, match="z-v0"):
+        write_dataset(
+            "confounded/hopper/z-v0", [ep], "Hopper-v5", algorithm_name="t", description="t"
+        )
+    assert not is_local("confounded/hopper/z-v0")
+    assert not (minari_tmp / "confounded" / "hopper" / "z-v0").exists()
