@@ -117,7 +117,8 @@ def _run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    return run_cli(lambda: _run(args), PROG)
+    # A rerun starts over in a fresh temp dir (unless --out): nothing to resume.
+    return run_cli(lambda: _run(args), PROG, resumable=args.out is not None)
 
 
 if __name__ == "__main__":

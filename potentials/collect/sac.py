@@ -24,48 +24,58 @@ def _positive(**values: int | None) -> None:
             raise UserError(f"{name} must be > 0, got {v}.")
 
 
+def _sac_kwargs(max_budget: int, learning_starts: int | None) -> dict[str, Any]:
+    """SB3 defaults, except a buffer no larger than the run (it never fills anyway)."""
+    kwargs: dict[str, Any] = {"buffer_size": min(1_000_000, max_budget)}
+    if learning_starts is not None:
+        if learning_starts < 0:
+            raise UserError(f"learning_starts must be >= 0, got {learning_starts}.")
+        kwargs["learning_starts"] = learning_starts
+    return kwargs
+
+
 def _validate(
     base_id: str,
     levels: Sequence[str],
     budgets: Sequence[int] | None,
     steps: int,
+    *,
+    steps_per_level: int | None,
+    episodes_per_level: int | None,
+    seed: int,
     out_dir: str | Path,
-    **kw: Any,
+    checkpoint_every: int,
+    learning_starts: int | None,
+    max_episode_steps: int | None,
+    ref_episodes: int,
 ) -> SacRun:
     """Every setting checked before anything is written; the run's :class:`SacRun`."""
     check_collectable(base_id)
-    levels = list(levels)
     if not levels:
         raise UserError("no levels given.")
     _positive(
         steps=steps,
-        steps_per_level=kw["steps_per_level"],
-        episodes_per_level=kw["episodes_per_level"],
-        checkpoint_every=kw["checkpoint_every"],
-        ref_episodes=kw["ref_episodes"],
-        max_episode_steps=kw["max_episode_steps"],
+        steps_per_level=steps_per_level,
+        episodes_per_level=episodes_per_level,
+        checkpoint_every=checkpoint_every,
+        ref_episodes=ref_episodes,
+        max_episode_steps=max_episode_steps,
     )
     budgets = list(budgets) if budgets else default_budgets(levels, steps)
     check_budgets(levels, budgets)
-    max_episode_steps, learning_starts = kw["max_episode_steps"], kw["learning_starts"]
-    sac_kwargs: dict[str, Any] = {"buffer_size": min(1_000_000, budgets[-1])}
-    if learning_starts is not None:
-        if learning_starts < 0:
-            raise UserError(f"learning_starts must be >= 0, got {learning_starts}.")
-        sac_kwargs["learning_starts"] = learning_starts
     return SacRun(
         base_id=base_id,
-        levels=levels,
+        levels=list(levels),
         budgets=budgets,
         # episodes_per_level, when given, wins: record exactly that many.
-        steps_per_level=None if kw["episodes_per_level"] is not None else kw["steps_per_level"],
-        episodes_per_level=kw["episodes_per_level"],
-        seed=kw["seed"],
+        steps_per_level=None if episodes_per_level is not None else steps_per_level,
+        episodes_per_level=episodes_per_level,
+        seed=seed,
         work=Path(out_dir) / base_id,
-        checkpoint_every=kw["checkpoint_every"],
-        ref_episodes=kw["ref_episodes"],
+        checkpoint_every=checkpoint_every,
+        ref_episodes=ref_episodes,
         env_kwargs={"max_episode_steps": max_episode_steps} if max_episode_steps else {},
-        sac_kwargs=sac_kwargs,
+        sac_kwargs=_sac_kwargs(budgets[-1], learning_starts),
     )
 
 
@@ -116,7 +126,7 @@ def collect_sac(
         levels,
         budgets,
         steps,
-        out_dir,
+        out_dir=out_dir,
         steps_per_level=steps_per_level,
         episodes_per_level=episodes_per_level,
         seed=seed,

@@ -6,11 +6,26 @@ from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 from potentials.collect.common import AUTHOR, command, log, returns
 from potentials.minari_io import dataset_id, datasets_root, is_local, write_dataset
 
 __all__ = ["write_levels"]
+
+
+def _metadata(level: str, rets: np.ndarray, best: str, ref_episodes: int) -> dict[str, Any]:
+    """What every level's dataset records besides Minari's own fields."""
+    return {
+        "level": level,
+        "ref_episodes": ref_episodes,
+        "ref_max_score_from": f"best level's mean return ({best})",
+        "ref_min_score_from": f"uniform random policy, mean over {ref_episodes} episodes",
+        "mean_return": float(rets.mean()),
+        "std_return": float(rets.std()),
+        "full_observation": True,
+        "command": command(),
+    }
 
 
 def write_levels(
@@ -26,7 +41,7 @@ def write_levels(
 ) -> list[str]:
     """Write one dataset per level; ``ref_max_score`` is the best level's mean return."""
     means = {lv: float(returns(eps).mean()) for lv, eps in recorded.items()}
-    ref_max = max(means.values())
+    best = max(means, key=means.get)
     written = []
     for lv, eps in recorded.items():
         ds_id = dataset_id(base_id, lv)
@@ -35,17 +50,6 @@ def write_levels(
             log(f"{ds_id} already exists, kept (--overwrite replaces it)")
             continue
         rets = returns(eps)
-        meta = {
-            "level": lv,
-            "ref_episodes": ref_episodes,
-            "ref_max_score_from": f"best level's mean return ({max(means, key=means.get)})",
-            "ref_min_score_from": f"uniform random policy, mean over {ref_episodes} episodes",
-            "mean_return": float(rets.mean()),
-            "std_return": float(rets.std()),
-            "full_observation": True,
-            "command": command(),
-            **level_meta[lv],
-        }
         write_dataset(
             ds_id,
             eps,
@@ -54,8 +58,8 @@ def write_levels(
             description=description(lv),
             author=AUTHOR,
             ref_min_score=ref_min,
-            ref_max_score=ref_max,
-            metadata=meta,
+            ref_max_score=means[best],
+            metadata={**_metadata(lv, rets, best, ref_episodes), **level_meta[lv]},
             overwrite=overwrite,
         )
         log(
