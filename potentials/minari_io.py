@@ -14,6 +14,7 @@ This module imports neither torch nor stable-baselines3.
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -26,13 +27,16 @@ import numpy as np
 from minari.data_collector import EpisodeBuffer
 from minari.storage.datasets_root_dir import get_dataset_path
 
+from confounded_envs.errors import UserError
 from confounded_envs.registry import package_registry
+from potentials.diskfull import DiskFullError, disk_full_is_user_error
 
 __all__ = [
     "NAMESPACE",
     "ADROIT_DATASETS",
     "DatasetNotFoundError",
     "DatasetUnreachableError",
+    "DatasetExistsError",
     "dataset_id",
     "datasets_root",
     "is_local",
@@ -57,12 +61,20 @@ ADROIT_DATASETS = {
 DEFAULT_TIMEOUT_S = 5.0
 
 
-class DatasetNotFoundError(FileNotFoundError):
-    """A dataset is not in the local Minari directory (and was not, or could not be, downloaded)."""
+class DatasetNotFoundError(UserError, FileNotFoundError):
+    """A dataset is not in the local Minari directory (and was not, or could not be, downloaded).
+
+    A :class:`~confounded_envs.errors.UserError` (the CLIs print it as one line) and a
+    ``FileNotFoundError`` (what ``except`` clauses written before it expect).
+    """
 
 
 class DatasetUnreachableError(DatasetNotFoundError):
     """``download=True`` but Minari's remote cannot be reached (offline, firewall, ...)."""
+
+
+class DatasetExistsError(UserError, FileExistsError):
+    """The dataset to write is already there and ``overwrite`` was not given."""
 
 
 def dataset_id(base_id: str, level: str, version: int = 0) -> str:
@@ -237,7 +249,7 @@ def write_dataset(
     """
     if is_local(dataset_id) or Path(get_dataset_path(dataset_id)).exists():
         if not overwrite:
-            raise FileExistsError(
+            raise DatasetExistsError(
                 f"dataset {dataset_id!r} already exists in {_root_description()}; "
                 "pass overwrite=True (--overwrite) to replace it."
             )
@@ -266,20 +278,27 @@ def write_dataset(
     if not buffers:
         raise ValueError(f"no episodes to write for {dataset_id}.")
     spec = env if isinstance(env, str) else env.spec
-    dataset = minari.create_dataset_from_buffers(
-        dataset_id=dataset_id,
-        buffer=buffers,
-        env=spec,
-        eval_env=spec,
-        algorithm_name=algorithm_name,
-        author=author,
-        author_email="n/a",
-        code_permalink="potentials/collect.py (confounded-envs)",
-        ref_min_score=ref_min_score,
-        ref_max_score=ref_max_score,
-        num_episodes_average_score=int((metadata or {}).get("ref_episodes", 100)),
-        description=description,
-    )
-    if metadata:
-        dataset.storage.update_metadata(dict(metadata))
+    path = Path(get_dataset_path(dataset_id))
+    try:
+        with disk_full_is_user_error(path):
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=dataset_id,
+                buffer=buffers,
+                env=spec,
+                eval_env=spec,
+                algorithm_name=algorithm_name,
+                author=author,
+                author_email="n/a",
+                code_permalink="potentials/collect/ (confounded-envs)",
+                ref_min_score=ref_min_score,
+                ref_max_score=ref_max_score,
+                num_episodes_average_score=int((metadata or {}).get("ref_episodes", 100)),
+                description=description,
+            )
+            if metadata:
+                dataset.storage.update_metadata(dict(metadata))
+    except DiskFullError:
+        # A half-written dataset would look local and be kept by the next run.
+        shutil.rmtree(path, ignore_errors=True)
+        raise
     return minari.load_dataset(dataset_id)

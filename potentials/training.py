@@ -26,18 +26,27 @@ from typing import Any
 import torch
 from torch import nn
 
+from confounded_envs.errors import UserError
+from potentials.diskfull import disk_full_is_user_error
+
 __all__ = ["FitOutput", "Phase", "Trainer", "resolve_device", "ConfigMismatch", "minibatches"]
 
 
-class ConfigMismatch(ValueError):
+class ConfigMismatch(UserError):
     """The run directory holds a fit made with another configuration."""
 
 
 def resolve_device(device: str = "auto") -> torch.device:
-    """``"auto"``: CUDA when present, else CPU."""
+    """``"auto"``: CUDA when present, else CPU; a UserError for a bad or absent device."""
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        raise UserError(f"unknown device {device!r}; use auto, cpu or cuda.") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UserError(f"device {device!r} asked for, but torch sees no CUDA device.")
+    return dev
 
 
 @dataclass
@@ -105,7 +114,8 @@ class Trainer:
                 f"{self.run_dir} holds a fit on other data (datasets, mask or their contents "
                 "differ). Use another output directory, or delete it to start over."
             )
-        path.write_text(fingerprint + "\n")
+        with disk_full_is_user_error(path):
+            path.write_text(fingerprint + "\n")
 
     def _check_config(self, config: dict[str, Any]) -> None:
         path = self.run_dir / "config.json"
@@ -119,7 +129,8 @@ class Trainer:
                 f"{self.run_dir} holds a fit made with another configuration ({path}). "
                 "Use another output directory, or delete it to start over."
             )
-        path.write_text(text + "\n")
+        with disk_full_is_user_error(path):
+            path.write_text(text + "\n")
 
     def run(self, phase: Phase) -> list[dict[str, float]]:
         """Train ``phase`` to its last epoch (resuming if a snapshot exists)."""
@@ -163,7 +174,8 @@ class Trainer:
             "best": best,
         }
         tmp = snap.with_suffix(".pt.tmp")
-        torch.save(state, tmp)
+        with disk_full_is_user_error(snap, cleanup=[tmp]):
+            torch.save(state, tmp)
         os.replace(tmp, snap)  # atomic: a kill mid-write leaves the previous snapshot
 
     def _load(self, snap: Path, phase: Phase):
@@ -177,7 +189,8 @@ class Trainer:
 
     def _write_csv(self, name: str, history: list[dict[str, float]]) -> None:
         keys = list(dict.fromkeys(k for row in history for k in row))
-        with open(self.run_dir / f"{name}.csv", "w", newline="") as f:
+        path = self.run_dir / f"{name}.csv"
+        with disk_full_is_user_error(path), open(path, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=keys)
             w.writeheader()
             w.writerows(history)

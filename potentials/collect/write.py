@@ -1,0 +1,69 @@
+"""Writing recorded levels as Minari datasets, with reference scores and provenance."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from potentials.collect.common import AUTHOR, command, log, returns
+from potentials.minari_io import dataset_id, datasets_root, is_local, write_dataset
+
+__all__ = ["write_levels"]
+
+
+def _metadata(level: str, rets: np.ndarray, best: str, ref_episodes: int) -> dict[str, Any]:
+    """What every level's dataset records besides Minari's own fields."""
+    return {
+        "level": level,
+        "ref_episodes": ref_episodes,
+        "ref_max_score_from": f"best level's mean return ({best})",
+        "ref_min_score_from": f"uniform random policy, mean over {ref_episodes} episodes",
+        "mean_return": float(rets.mean()),
+        "std_return": float(rets.std()),
+        "full_observation": True,
+        "command": command(),
+    }
+
+
+def write_levels(
+    base_id: str,
+    env: gym.Env,
+    recorded: dict[str, list[dict]],
+    level_meta: dict[str, dict[str, Any]],
+    ref_min: float,
+    ref_episodes: int,
+    algorithm: Callable[[str], str],
+    description: Callable[[str], str],
+    overwrite: bool,
+) -> list[str]:
+    """Write one dataset per level; ``ref_max_score`` is the best level's mean return."""
+    means = {lv: float(returns(eps).mean()) for lv, eps in recorded.items()}
+    best = max(means, key=means.get)
+    written = []
+    for lv, eps in recorded.items():
+        ds_id = dataset_id(base_id, lv)
+        written.append(ds_id)
+        if is_local(ds_id) and not overwrite:
+            log(f"{ds_id} already exists, kept (--overwrite replaces it)")
+            continue
+        rets = returns(eps)
+        write_dataset(
+            ds_id,
+            eps,
+            env,
+            algorithm_name=algorithm(lv),
+            description=description(lv),
+            author=AUTHOR,
+            ref_min_score=ref_min,
+            ref_max_score=means[best],
+            metadata={**_metadata(lv, rets, best, ref_episodes), **level_meta[lv]},
+            overwrite=overwrite,
+        )
+        log(
+            f"wrote {ds_id}: {len(eps)} episodes, {sum(len(e['rewards']) for e in eps)} steps, "
+            f"return {rets.mean():.1f} +- {rets.std():.1f} -> {datasets_root()}"
+        )
+    return written
