@@ -7,11 +7,11 @@ base task's full observation; the confounded env's mask is applied here, through
 visible part is exactly what the agent sees online and the hidden part is kept
 for diagnostics.
 
-Example:
+Example (needs the datasets: ``python -m potentials.collect --task Hopper-v5``):
     >>> from potentials.transitions import load_transitions
-    >>> tr = load_transitions(["confounded/hopper/simple-v0",
+    >>> tr = load_transitions(["confounded/hopper/simple-v0",  # doctest: +SKIP
     ...                        "confounded/hopper/expert-v0"], "ConfoundedHopper-v5-mask2")
-    >>> tr.obs.shape[1], tr.hidden_obs.shape[1]       # 10 visible, 1 hidden
+    >>> tr.obs.shape[1], tr.hidden_obs.shape[1]       # 10 visible, 1 hidden  # doctest: +SKIP
     (10, 1)
 """
 
