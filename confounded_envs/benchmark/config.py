@@ -1,26 +1,35 @@
-"""Configs of the benchmark protocol: the SAC hyperparameters and one run's settings.
+"""Configs of the benchmark protocol: the arms, the SAC hyperparameters, one run's
+settings and how ``summarize`` scores runs.
 
-Both are dataclasses; a run saves its :class:`RunConfig` as ``config.json`` in
-its run directory, and a rerun compares against it before resuming (see
-:func:`RunConfig.identity`).
+The arms (method names), their display names and their order in the tables are owned
+here, so the runner, the tables and the plots agree. A run saves its
+:class:`RunConfig` as ``config.json`` in its run directory, and a rerun compares
+against it before resuming (see :func:`RunConfig.identity`).
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from confounded_envs.errors import UserError
 from confounded_envs.registry import SHAPING_METHODS
 
 __all__ = [
     "BASELINE",
     "DEVIATIONS",
     "ARMS",
+    "METHOD_ORDER",
+    "DISPLAY",
     "SHAPING_METHODS",
     "SACConfig",
     "RunConfig",
+    "SummaryOptions",
+    "check_arm",
+    "order_methods",
     "parse_list",
     "parse_seeds",
 ]
@@ -30,6 +39,16 @@ BASELINE = "none"
 # shaped variants, SAC on the unmasked base env ("full") and the memory baseline.
 # Not confounded_envs.SHAPING_METHODS: those are the potentials a shaped env can load.
 ARMS = (BASELINE, *SHAPING_METHODS, "full", "framestack")
+# The paper's column order, then anything else (e.g. your own algorithm) alphabetically.
+METHOD_ORDER = ("full", "none", "cql", "trex", "framestack", "causal")
+DISPLAY = {
+    "full": "Full State SAC",
+    "none": "SAC Baseline",
+    "cql": "CQL PBRS",
+    "trex": "T-REX PBRS",
+    "framestack": "Frame-stack SAC",
+    "causal": "Causal PBRS",
+}
 # Where SB3 SAC differs from the paper's SAC; saved in every config.json.
 DEVIATIONS = {
     "policy_delay": "paper: actor trained every 2nd step; SB3 SAC: at every gradient step",
@@ -39,6 +58,24 @@ DEVIATIONS = {
 }
 # Training seeds stay below this; evaluation seeds are drawn at or above it.
 MAX_TRAIN_SEED = 1 << 31
+
+
+def check_arm(method: str) -> str:
+    """``method`` if it is one of :data:`ARMS`.
+
+    Raises:
+        UserError: naming the arms to choose from.
+    """
+    if method not in ARMS:
+        raise UserError(f"unknown method {method!r}; choose from {', '.join(ARMS)}")
+    return method
+
+
+def order_methods(methods: Iterable[str]) -> list[str]:
+    """The table order: :data:`METHOD_ORDER` first, then the rest alphabetically."""
+    present = set(methods)
+    known = [m for m in METHOD_ORDER if m in present]
+    return known + sorted(present - set(METHOD_ORDER))
 
 
 @dataclass
@@ -108,13 +145,12 @@ class RunConfig:
     def __post_init__(self) -> None:
         if isinstance(self.sac, dict):
             self.sac = SACConfig(**self.sac)
-        if self.method not in ARMS:
-            raise ValueError(f"unknown method {self.method!r}; choose from {list(ARMS)}")
+        check_arm(self.method)
         if not 0 <= self.seed < MAX_TRAIN_SEED:
-            raise ValueError(f"seed must be in [0, 2**31), got {self.seed}")
+            raise UserError(f"seed must be in [0, 2**31), got {self.seed}")
         for name in ("total_steps", "eval_every", "eval_episodes", "snapshot_every"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+                raise UserError(f"{name} must be positive, got {getattr(self, name)}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -142,11 +178,42 @@ def parse_list(values: str | list[str] | None) -> list[str]:
 
 
 def parse_seeds(value: str | int) -> list[int]:
-    """``5`` -> seeds 0..4; ``"0,3,7"`` -> those seeds."""
+    """``5`` -> seeds 0..4; ``"0,3,7"`` -> those seeds.
+
+    Raises:
+        UserError: not a positive count or a comma list of seeds in [0, 2**31).
+    """
     text = str(value).strip()
-    if "," in text:
-        return [int(s) for s in parse_list(text)]
-    n = int(text)
-    if n <= 0:
-        raise ValueError(f"--seeds must be a positive count or a comma list, got {value!r}")
-    return list(range(n))
+    hint = "give a positive count (5: seeds 0-4) or a comma list of seeds (0,3,7)"
+    try:
+        seeds = [int(s) for s in parse_list(text)] if "," in text else list(range(int(text)))
+    except ValueError:
+        raise UserError(f"--seeds {value!r}: {hint}") from None
+    if not seeds or any(not 0 <= s < MAX_TRAIN_SEED for s in seeds):
+        raise UserError(f"--seeds {value!r}: {hint}, each in [0, 2**31)")
+    return seeds
+
+
+@dataclass
+class SummaryOptions:
+    """How ``summarize`` scores runs."""
+
+    window: int = 10
+    baseline: str = BASELINE
+    ci: bool = True
+    reps: int = 2000
+    confidence: float = 0.95
+    seed: int = 0
+    ref_scores: dict[str, tuple[float, float]] = field(default_factory=dict)
+    # Only evaluations at or before this step count: the tables of a given budget,
+    # reproducible from runs that have since gone further.
+    max_steps: int | None = None
+    # Also score the runs as they were at each of these steps: how a comparison moves
+    # with the training budget (the "Budget trend" tables, budgets.csv).
+    budgets: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.window <= 0 or self.reps <= 0:
+            raise UserError(f"window and reps must be positive, got {self.window}, {self.reps}")
+        if not 0 < self.confidence < 1:
+            raise UserError(f"confidence must be in (0, 1), got {self.confidence}")

@@ -13,12 +13,8 @@ from matplotlib.axes import Axes
 # backend alone (no display needed on clusters and CI).
 from matplotlib.figure import Figure
 
-from confounded_envs.benchmark.summarize import (
-    DISPLAY,
-    METRICS,
-    order_methods,
-    place_full_runs,
-)
+from confounded_envs.benchmark.config import DISPLAY, order_methods
+from confounded_envs.benchmark.stats import METRICS, place_full_runs
 
 __all__ = ["plot_learning_curves", "plot_aggregates"]
 

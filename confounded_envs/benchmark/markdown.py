@@ -1,0 +1,192 @@
+"""The markdown of ``summarize``: the per-env, aggregate and budget tables and their cells.
+
+A cell of one seed shows the value and ``(n=1)``, without the ``± 0`` or zero-width
+interval that one seed would otherwise print; other seed counts that differ from the
+table's usual one are marked ``(n=k)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pandas as pd
+
+from confounded_envs.benchmark.config import DISPLAY, SummaryOptions, order_methods
+from confounded_envs.benchmark.stats import METRICS
+
+__all__ = ["to_markdown", "budget_markdown", "md_table"]
+
+# A cell's formatter: (mean over seeds, their std, or None for one seed) -> text.
+Formatter = Callable[[float, "float | None"], str]
+
+
+def _num(x: float, ref: float | None = None) -> str:
+    if x is None or not np.isfinite(x):
+        return "-"
+    mag = abs(ref if ref is not None else x)
+    return f"{x:.0f}" if mag >= 100 else f"{x:.1f}" if mag >= 10 else f"{x:.2f}"
+
+
+def _pm(mean: float, std: float | None) -> str:
+    return _num(mean) if std is None else f"{_num(mean)} ± {_num(std, mean)}"
+
+
+def _steps(mean: float, std: float | None) -> str:
+    return f"{mean:,.0f}" if std is None else f"{mean:,.0f} ± {std:,.0f}"
+
+
+def _seed_cell(fmt: Formatter, mean: float, std: float, n: int, modal: int) -> str:
+    """``mean ± std``, marked with n where it is not the table's usual seed count."""
+    if n == 1:
+        return f"{fmt(mean, None)} (n=1)"
+    cell = fmt(mean, std)
+    return cell if n == modal else f"{cell} (n={n})"
+
+
+def _ci_cell(value: float, lo: float, hi: float, ci: bool) -> str:
+    """``1.23 [1.01, 1.40]`` (the interval only with ``ci`` and a finite bound)."""
+    cell = f"{value:.2f}"
+    return cell + f" [{lo:.2f}, {hi:.2f}]" if ci and np.isfinite(lo) else cell
+
+
+def md_table(header: list[str], rows: list[list[str]]) -> str:
+    """A GitHub markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+def _names(methods: list[str]) -> list[str]:
+    return [DISPLAY.get(m, m) for m in methods]
+
+
+def _env_md(per_env: pd.DataFrame, col: str, fmt: Formatter) -> str:
+    methods = order_methods(per_env["method"].unique())
+    modal = int(per_env["n_seeds"].mode().iloc[0])
+    rows = []
+    for env, g in per_env.groupby("env", sort=True):
+        by = g.set_index("method")
+        cells = [env]
+        for m in methods:
+            if m not in by.index or not np.isfinite(by.at[m, f"{col}_mean"]):
+                cells.append("-")
+                continue
+            mean, std = by.at[m, f"{col}_mean"], by.at[m, f"{col}_std"]
+            cells.append(_seed_cell(fmt, mean, std, int(by.at[m, "n_seeds"]), modal))
+        rows.append(cells)
+    return md_table(["Environment"] + _names(methods), rows)
+
+
+def _agg_cell(r: pd.Series, name: str, ci: bool) -> str:
+    cell = _ci_cell(r[name], r[f"{name}_lo"], r[f"{name}_hi"], ci)
+    if r["n_runs"] == r["n_envs"]:  # one seed per env: no interval to give
+        return f"{cell} (n=1{' per env' if r['n_envs'] > 1 else ''})"
+    return cell
+
+
+def _agg_md(agg: pd.DataFrame, kind: str, ci: bool) -> str:
+    sub = agg[agg["score"] == kind]
+    rows = []
+    for name in METRICS:
+        cells = [{"mean": "Mean", "median": "Median", "iqm": "IQM"}[name]]
+        cells += [_agg_cell(r, name, ci) for _, r in sub.iterrows()]
+        rows.append(cells)
+    return md_table(["Normalised"] + _names(list(sub["method"])), rows)
+
+
+def _window_note(per_seed: pd.DataFrame | None, window: int) -> str:
+    """Say when ``window`` is longer than some runs: their "best" is their mean."""
+    if per_seed is None or "n_evals" not in per_seed:
+        return ""
+    short = int((per_seed["n_evals"] < window).sum())
+    if not short:
+        return ""
+    return (
+        f" {short} of {len(per_seed)} runs have fewer than {window} evaluations: their best "
+        "is the mean of all their evaluations (a smaller --window scores them as the others)."
+    )
+
+
+def to_markdown(
+    per_env: pd.DataFrame,
+    agg: pd.DataFrame,
+    opts: SummaryOptions,
+    per_seed: pd.DataFrame | None = None,
+) -> str:
+    """The tables of ``summarize``; ``per_seed`` (its ``n_evals``) lets the caption say
+    when runs are shorter than the smoothing window."""
+    w, pct = opts.window, int(round(opts.confidence * 100))
+    upto = f" Evaluations up to step {opts.max_steps:,}." if opts.max_steps else ""
+    parts = [
+        f"## Best evaluation return\n\nRolling mean over {w} evaluations, then max; "
+        f"mean ± std over seeds.{upto}{_window_note(per_seed, w)}\n\n"
+        + _env_md(per_env, "best", _pm),
+        "## Final evaluation return\n\n" + _env_md(per_env, "final", _pm),
+        "## Steps to the best evaluation\n\n" + _env_md(per_env, "steps_to_best", _steps),
+    ]
+    titles = {
+        "norm_best": f"Best return normalised by the {opts.baseline!r} baseline",
+        "norm_final": f"Final return normalised by the {opts.baseline!r} baseline",
+        "d4rl_best": "D4RL-normalised best return (100 (R - min) / (max - min))",
+        "d4rl_final": "D4RL-normalised final return",
+    }
+    if "d4rl_best_mean" in per_env:
+        parts.append(
+            "## D4RL-normalised best return per env\n\n" + _env_md(per_env, "d4rl_best", _pm)
+        )
+    ci_note = f" with {pct}% stratified-bootstrap CIs ({opts.reps} reps)" if opts.ci else ""
+    for kind in agg["score"].unique() if not agg.empty else []:
+        parts.append(
+            f"## {titles.get(kind, kind)}\n\nMean, median (of per-env means) and "
+            f"IQM over envs and seeds{ci_note}.\n\n" + _agg_md(agg, kind, opts.ci)
+        )
+    return "\n\n".join(parts) + "\n"
+
+
+def _budget_best_md(g: pd.DataFrame, methods: list[str]) -> str:
+    by = g.set_index(["budget", "method"])
+    modal = int(g["n_seeds"].mode().iloc[0])
+    rows = []
+    for b in sorted(g["budget"].unique()):
+        cells = [f"{b:,}"]
+        for m in methods:
+            if (b, m) not in by.index:
+                cells.append("-")
+                continue
+            r = by.loc[(b, m)]
+            cells.append(_seed_cell(_pm, r["best_mean"], r["best_std"], int(r["n_seeds"]), modal))
+        rows.append(cells)
+    return md_table(["Steps"] + _names(methods), rows)
+
+
+def _budget_norm_md(trend: pd.DataFrame, methods: list[str], ci: bool) -> str:
+    norm = trend.drop_duplicates(["budget", "method"]).set_index(["budget", "method"])
+    one_seed = trend.groupby(["budget", "method"])["n_seeds"].max() == 1
+    rows = []
+    for b in sorted(trend["budget"].unique()):
+        cells = [f"{b:,}"]
+        for m in methods:
+            r = norm.loc[(b, m)] if (b, m) in norm.index else None
+            if r is None or not np.isfinite(r["norm_mean"]):
+                cells.append("-")
+                continue
+            cell = _ci_cell(r["norm_mean"], r["norm_lo"], r["norm_hi"], ci)
+            cells.append(f"{cell} (n=1)" if one_seed[(b, m)] else cell)
+        rows.append(cells)
+    return md_table(["Steps"] + _names(methods), rows)
+
+
+def budget_markdown(trend: pd.DataFrame, opts: SummaryOptions) -> str:
+    """The "Budget trend" section from :func:`~confounded_envs.benchmark.stats.budget_trend`."""
+    methods = order_methods(trend["method"].unique())
+    parts = [
+        f"Best return, {env}:\n\n" + _budget_best_md(g, methods)
+        for env, g in trend.groupby("env", sort=True)
+    ]
+    parts.append(
+        f"Best return normalised by the {opts.baseline!r} baseline, mean over envs and "
+        "seeds:\n\n" + _budget_norm_md(trend, methods, opts.ci)
+    )
+    return "## Budget trend\n\nThe runs scored as they were at each budget " + (
+        "(evaluations up to that step).\n\n" + "\n\n".join(parts)
+    )

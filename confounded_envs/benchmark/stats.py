@@ -1,0 +1,189 @@
+"""The statistics of the tables: per-seed scores, per-env means, aggregates and their CIs.
+
+Per (env, method, seed), from the evaluation mean returns:
+
+- **best**: smoothed by a rolling mean over ``window`` evaluations (only full windows;
+  the whole run when it has fewer), then the max;
+- **final**: the mean return of the last evaluation;
+- **steps to best**: the timesteps at the end of the best window.
+
+Per (env, method): mean +- std over seeds (population std, ``ddof=0``). Across envs,
+per method: mean, median and IQM of a normalised score with stratified-bootstrap CIs
+from rliable; the median is that of per-env means and the IQM that of all (env, seed)
+scores, as in rliable.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from confounded_envs.benchmark.config import SummaryOptions, order_methods
+from confounded_envs.benchmark.envs import base_id_of
+from confounded_envs.benchmark.refscores import normalise
+
+__all__ = [
+    "METRICS",
+    "RLIABLE_MISSING",
+    "aggregate",
+    "budget_trend",
+    "env_table",
+    "place_full_runs",
+    "seed_stats",
+]
+
+RLIABLE_MISSING = (
+    "confidence intervals need rliable: pip install 'confounded-envs[benchmark]' "
+    "(or pass --no-ci for point estimates only)"
+)
+METRICS = ("mean", "median", "iqm")
+
+
+# -- per seed and per env ----------------------------------------------------------------
+def _one_seed(df: pd.DataFrame, window: int) -> dict[str, Any]:
+    r = df["mean_return"].to_numpy(dtype=np.float64)
+    w = min(window, len(r))
+    smooth = pd.Series(r).rolling(w, min_periods=w).mean().to_numpy()
+    i = int(np.nanargmax(smooth))
+    return {
+        "best": float(smooth[i]),
+        "final": float(r[-1]),
+        "steps_to_best": int(df["timesteps"].iloc[i]),
+        "n_evals": len(r),
+        "last_timesteps": int(df["timesteps"].iloc[-1]),
+    }
+
+
+def place_full_runs(stats: pd.DataFrame) -> pd.DataFrame:
+    """Copy each base task's ``full`` runs into the rows of its confounded envs."""
+    full = stats[stats["method"] == "full"]
+    rest = stats[stats["method"] != "full"]
+    envs = rest["env"].unique()
+    placed = []
+    for base, runs in full.groupby("env"):
+        targets = [e for e in envs if e != base and base_id_of(e) == base] or [base]
+        placed += [runs.assign(env=e) for e in targets]
+    return pd.concat([rest, *placed], ignore_index=True)
+
+
+def seed_stats(evals: pd.DataFrame, window: int = 10) -> pd.DataFrame:
+    """Best / final / steps-to-best per (env, method, seed)."""
+    rows = [
+        {"env": e, "method": m, "seed": int(s), **_one_seed(g, window)}
+        for (e, m, s), g in evals.groupby(["env", "method", "seed"], sort=True)
+    ]
+    return place_full_runs(pd.DataFrame(rows))
+
+
+def env_table(
+    stats: pd.DataFrame, columns: Sequence[str] = ("best", "final", "steps_to_best")
+) -> pd.DataFrame:
+    """Mean and std over seeds of each column, per (env, method)."""
+    g = stats.groupby(["env", "method"])
+    out = g.size().rename("n_seeds").to_frame()
+    for col in columns:
+        if col in stats:
+            out[f"{col}_mean"] = g[col].mean()
+            out[f"{col}_std"] = g[col].std(ddof=0)
+    return out.reset_index()
+
+
+# -- across envs -------------------------------------------------------------------------
+def _per_env(scores: pd.DataFrame, col: str) -> list[np.ndarray]:
+    valid = scores.dropna(subset=[col])
+    return [g[col].to_numpy(dtype=np.float64) for _, g in valid.groupby("env", sort=True)]
+
+
+def _aggregates(*per_env: np.ndarray) -> np.ndarray:
+    """[mean, median, IQM] of per-env score arrays (runs may differ per env), as rliable."""
+    means = np.array([a.mean() for a in per_env])
+    from scipy.stats import trim_mean
+
+    return np.array(
+        [means.mean(), np.median(means), trim_mean(np.concatenate(per_env), proportiontocut=0.25)]
+    )
+
+
+def _intervals(per_env: list[np.ndarray], opts: SummaryOptions) -> np.ndarray:
+    try:
+        from rliable import library as rly
+    except ImportError as e:
+        raise ImportError(RLIABLE_MISSING) from e
+    with warnings.catch_warnings():
+        # rliable passes arch a RandomState, which arch deprecates; the CIs are the same.
+        warnings.filterwarnings("ignore", message="random_state is deprecated")
+        _, ci = rly.get_interval_estimates(
+            {"m": per_env},
+            _aggregates,
+            reps=opts.reps,
+            confidence_interval_size=opts.confidence,
+            random_state=np.random.RandomState(opts.seed),
+        )
+    return np.asarray(ci["m"])  # (2, 3): lower and upper bound of each metric
+
+
+def aggregate(scores: pd.DataFrame, opts: SummaryOptions) -> pd.DataFrame:
+    """Normalised mean / median / IQM (and CIs) per (score kind, method).
+
+    With one seed per env there is nothing to resample (the stratified bootstrap
+    draws within each env), so no interval is given (NaN) rather than a zero-width one.
+    """
+    rows = []
+    kinds = [c for c in scores.columns if c.startswith(("norm_", "d4rl_"))]
+    for kind in kinds:
+        for method in order_methods(scores["method"].unique()):
+            per_env = _per_env(scores[scores["method"] == method], kind)
+            if not per_env:
+                continue
+            row: dict[str, Any] = {
+                "score": kind,
+                "method": method,
+                "n_envs": len(per_env),
+                "n_runs": int(sum(a.size for a in per_env)),
+            }
+            point = _aggregates(*per_env)
+            one_seed = row["n_runs"] == row["n_envs"]
+            ci = _intervals(per_env, opts) if opts.ci and not one_seed else np.full((2, 3), np.nan)
+            for j, name in enumerate(METRICS):
+                row.update({name: point[j], f"{name}_lo": ci[0, j], f"{name}_hi": ci[1, j]})
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def budget_trend(evals: pd.DataFrame, opts: SummaryOptions) -> pd.DataFrame:
+    """Best return per (budget, env, method), and its normalised mean with CI per
+    (budget, method): the runs scored as ``summarize`` with ``max_steps=budget``
+    would score them, for each of ``opts.budgets``.
+
+    Columns: budget, env, method, n_seeds, best_mean, best_std, and (repeated on the
+    rows of a method) norm_mean, norm_lo, norm_hi over envs and seeds.
+    """
+    rows = []
+    for budget in sorted(set(opts.budgets)):
+        sub = evals[evals["timesteps"] <= budget]
+        if sub.empty:
+            continue
+        stats = normalise(seed_stats(sub, opts.window), opts.baseline)
+        agg = aggregate(stats[["env", "method", "seed", "norm_best"]], opts)
+        agg = agg.set_index("method") if not agg.empty else agg
+        for _, r in env_table(stats, ["best"]).iterrows():
+            a = agg.loc[r["method"]] if r["method"] in agg.index else None
+            rows.append(
+                {
+                    "budget": budget,
+                    "env": r["env"],
+                    "method": r["method"],
+                    "n_seeds": int(r["n_seeds"]),
+                    "best_mean": r["best_mean"],
+                    "best_std": r["best_std"],
+                    **{
+                        f"norm_{k}": (a[name] if a is not None else np.nan)
+                        for k, name in (("mean", "mean"), ("lo", "mean_lo"), ("hi", "mean_hi"))
+                    },
+                }
+            )
+    return pd.DataFrame(rows)
