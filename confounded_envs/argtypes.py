@@ -15,7 +15,14 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["positive_int", "nonnegative_int", "positive_float", "finite_float", "unit_interval"]
+__all__ = [
+    "positive_int",
+    "nonnegative_int",
+    "positive_float",
+    "finite_float",
+    "unit_interval",
+    "open_unit_interval",
+]
 
 
 def _number(text: str, kind: type, what: str) -> float:
@@ -62,4 +69,12 @@ def unit_interval(text: str) -> float:
     value = _number(text, float, "a number in [0, 1]")
     if not 0 <= value <= 1:
         raise argparse.ArgumentTypeError(f"must be a number in [0, 1], got {text!r}")
+    return float(value)
+
+
+def open_unit_interval(text: str) -> float:
+    """A number strictly between 0 and 1 (confidence levels: 0 and 1 give no interval)."""
+    value = _number(text, float, "a number in (0, 1)")
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1), got {text!r}")
     return float(value)

@@ -1,76 +1,93 @@
-"""``python -m confounded_envs.benchmark {run,summarize}``."""
+"""``python -m confounded_envs.benchmark {run,summarize}``.
+
+A mistake in the command (a bad flag value, an unknown env or method, a damaged
+``eval.csv``) is one ``error:`` line and exit status 2; Ctrl-C during ``run`` says how
+to resume and exits 130 (see :func:`confounded_envs.errors.run_cli`).
+"""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import json
 import sys
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from types import ModuleType
+from typing import Any, NoReturn
 
-from confounded_envs.benchmark.config import ARMS, SACConfig, parse_list, parse_seeds
+from confounded_envs.argtypes import (
+    finite_float,
+    nonnegative_int,
+    open_unit_interval,
+    positive_float,
+    positive_int,
+    unit_interval,
+)
+from confounded_envs.benchmark.config import ARMS, SACConfig, check_arm, parse_list, parse_seeds
+from confounded_envs.errors import UserError, run_cli
 
 __all__ = ["main", "build_parser"]
 
+PROG = "python -m confounded_envs.benchmark"
+DESCRIPTION = (
+    "The benchmark protocol of the confounded envs: 'run' trains and evaluates SAC per "
+    "(env, method, seed) and resumes stopped runs; 'summarize' writes the paper's tables "
+    "and plots from a results tree."
+)
 _D = SACConfig()
 
 
-def _add_run(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "run",
-        help="train and evaluate (env, method, seed) jobs",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    p.add_argument(
-        "--env",
-        action="append",
-        required=True,
-        help="confounded env ID(s), comma-separated or repeated",
-    )
-    p.add_argument(
-        "--shaping",
-        "--methods",
-        dest="methods",
-        action="append",
-        help=f"methods, comma-separated, from {', '.join(ARMS)} [default: none]",
-    )
-    p.add_argument("--seeds", default="5", help="a count (0..N-1) or a comma list")
-    p.add_argument("--steps", type=int, default=1_000_000, help="environment steps per run")
-    p.add_argument("--out", default="runs/bench", help="root of the results tree")
-    p.add_argument("--eval-every", type=int, default=5_000)
-    p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument(
-        "--snapshot-every",
-        type=int,
-        default=50_000,
-        help="save model + replay buffer every this many steps (and at the end)",
-    )
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
-    p.add_argument("--workers", type=int, default=1, help="parallel jobs (local processes)")
-    p.add_argument(
-        "--ray-address",
-        default="auto",
-        help="Ray cluster address ('auto', 'ray://host:port' or 'local')",
-    )
-    g = p.add_argument_group("environment")
-    g.add_argument("--beta", type=float, default=None, help="PBRS scale [paper's per task]")
-    g.add_argument("--gamma-pbrs", type=float, default=1.0)
-    g.add_argument("--frame-stack", type=int, default=4, help="k of the framestack baseline")
-    g.add_argument("--max-episode-steps", type=int, default=None)
-    g.add_argument("--checkpoint-dir", default=None, help="DIR/<env_id>/<method>.safetensors")
-    g.add_argument("--registry", default=None, help="a user checkpoint registry file")
-    s = p.add_argument_group("SAC (defaults: the paper's online hyperparameters)")
-    s.add_argument("--batch-size", type=int, default=_D.batch_size)
-    s.add_argument("--policy-lr", type=float, default=_D.policy_lr)
-    s.add_argument("--q-lr", type=float, default=_D.q_lr)
-    s.add_argument("--learning-starts", type=int, default=_D.learning_starts)
-    s.add_argument("--buffer-size", type=int, default=_D.buffer_size)
-    s.add_argument("--net-arch", default=",".join(map(str, _D.net_arch)))
-    s.add_argument("--device", default=_D.device)
-    p.add_argument(
-        "--no-preflight", action="store_true", help="skip building every env once before training"
-    )
+class _Parser(argparse.ArgumentParser):
+    """A usage error is one line, ``prog: error: ...``, and exit 2 (no usage dump)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a flag's default only when there is one: not for required flags, switches,
+    or defaults of None or empty (which would print "(default: None)")."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        no_default = (
+            action.required
+            or not action.option_strings
+            or default is None
+            or default is False  # a switch (store_true)
+            or default == argparse.SUPPRESS
+            or (isinstance(default, (list, tuple)) and not default)
+        )
+        return text if no_default or "%(default)" in text else text + " (default: %(default)s)"
+
+
+def _type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """An argparse type from a parser that raises UserError (one usage line, not a traceback)."""
+
+    def convert(text: str) -> Any:
+        try:
+            return parse(text)
+        except UserError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    return convert
+
+
+def _methods(text: str) -> list[str]:
+    return [check_arm(m) for m in parse_list(text)]
+
+
+def _net_arch(text: str) -> list[int]:
+    try:
+        sizes = [int(v) for v in parse_list(text)]
+    except ValueError:
+        sizes = []
+    if not sizes or min(sizes) <= 0:
+        raise UserError(f"{text!r}: give layer widths, comma-separated, e.g. 256,256")
+    return sizes
 
 
 def _steps(value: str) -> tuple[int, ...]:
@@ -81,28 +98,143 @@ def _steps(value: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(
             f"{value!r}: give whole step counts, comma-separated, e.g. 50000,100000"
         ) from None
-    if any(s <= 0 for s in steps):
+    if not steps or any(s <= 0 for s in steps):
         raise argparse.ArgumentTypeError(f"{value!r}: step counts must be positive")
     return steps
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="train and evaluate (env, method, seed) jobs",
+        description="Train SAC per (env, method, seed), evaluate it on the unshaped "
+        "reward, snapshot it; rerunning the same command resumes stopped runs.",
+        formatter_class=_HelpFormatter,
+    )
+    p.add_argument(
+        "--env",
+        action="append",
+        required=True,
+        help="confounded env ID(s), comma-separated or repeated (e.g. "
+        "ConfoundedHopper-v5-mask2); the base task (Hopper-v5) only with --shaping full",
+    )
+    p.add_argument(
+        "--shaping",
+        "--methods",
+        dest="methods",
+        action="append",
+        type=_type(_methods),
+        help=f"methods, comma-separated or repeated, from {', '.join(ARMS)} (default: none)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=_type(parse_seeds),
+        default="5",
+        help="a count (5: seeds 0-4) or a comma list of seeds",
+    )
+    p.add_argument("--steps", type=positive_int, default=1_000_000, help="env steps per run")
+    p.add_argument("--out", default="runs/bench", help="root of the results tree")
+    p.add_argument(
+        "--eval-every", type=positive_int, default=5_000, help="evaluate every this many steps"
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=positive_int,
+        default=10,
+        help="deterministic episodes per evaluation",
+    )
+    p.add_argument(
+        "--snapshot-every",
+        type=positive_int,
+        default=50_000,
+        help="save model + replay buffer every this many steps (and at the end)",
+    )
+    p.add_argument("--executor", choices=("local", "ray"), default="local", help="where jobs run")
+    p.add_argument(
+        "--workers", type=positive_int, default=1, help="parallel jobs (local processes)"
+    )
+    p.add_argument(
+        "--ray-address",
+        default="auto",
+        help="Ray cluster address ('auto', 'ray://host:port' or 'local')",
+    )
+    p.add_argument(
+        "--no-preflight", action="store_true", help="skip building every env once before training"
+    )
+    g = p.add_argument_group("environment")
+    g.add_argument(
+        "--beta", type=finite_float, default=None, help="PBRS scale (default: the paper's per task)"
+    )
+    g.add_argument(
+        "--gamma-pbrs", type=unit_interval, default=1.0, help="PBRS discount of the potential"
+    )
+    g.add_argument(
+        "--frame-stack", type=positive_int, default=4, help="k of the framestack baseline"
+    )
+    g.add_argument(
+        "--max-episode-steps",
+        type=positive_int,
+        default=None,
+        help="shorter episodes, for quick checks (default: the env's limit)",
+    )
+    g.add_argument(
+        "--checkpoint-dir",
+        default=None,
+        help="potentials as DIR/<env_id>/<method>.safetensors (default: the registries)",
+    )
+    g.add_argument("--registry", default=None, help="a user checkpoint registry file")
+    s = p.add_argument_group("SAC (defaults: the paper's online hyperparameters)")
+    s.add_argument("--batch-size", type=positive_int, default=_D.batch_size, help="minibatch size")
+    s.add_argument(
+        "--policy-lr", type=positive_float, default=_D.policy_lr, help="actor learning rate"
+    )
+    s.add_argument("--q-lr", type=positive_float, default=_D.q_lr, help="critic learning rate")
+    s.add_argument(
+        "--learning-starts",
+        type=nonnegative_int,
+        default=_D.learning_starts,
+        help="random warm-up steps before training (must be below --steps)",
+    )
+    s.add_argument(
+        "--buffer-size", type=positive_int, default=_D.buffer_size, help="replay buffer size"
+    )
+    s.add_argument(
+        "--net-arch",
+        type=_type(_net_arch),
+        default=",".join(map(str, _D.net_arch)),
+        help="hidden layer widths of actor and critic, comma-separated",
+    )
+    s.add_argument(
+        "--device", default=_D.device, help="torch device ('auto', 'cpu', 'cuda', 'cuda:1')"
+    )
 
 
 def _add_summarize(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "summarize",
         help="the paper's tables and plots from a results tree",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Score every <env>/<method>/seed<k>/eval.csv below the results "
+        "trees; write summary.md (also printed), CSVs and PNG plots.",
+        formatter_class=_HelpFormatter,
     )
     p.add_argument("run_dirs", nargs="+", help="results tree(s); several are merged")
-    p.add_argument("--out", default=None, help="where to write [the first RUN_DIR]")
-    p.add_argument("--window", type=int, default=10, help="evaluations in the smoothing window")
+    p.add_argument("--out", default=None, help="where to write (default: the first RUN_DIR)")
+    p.add_argument(
+        "--window", type=positive_int, default=10, help="evaluations in the smoothing window"
+    )
     p.add_argument("--baseline", default="none", help="method the scores are normalised by")
-    p.add_argument("--reps", type=int, default=2000, help="bootstrap replications")
-    p.add_argument("--confidence", type=float, default=0.95)
+    p.add_argument("--reps", type=positive_int, default=2000, help="bootstrap replications")
+    p.add_argument(
+        "--confidence",
+        type=open_unit_interval,
+        default=0.95,
+        help="confidence level of the bootstrap intervals",
+    )
     p.add_argument("--no-ci", action="store_true", help="point estimates only (no rliable)")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="tables only, no PNG plots")
     p.add_argument(
         "--max-steps",
-        type=int,
+        type=positive_int,
         default=None,
         help="only evaluations at or before this step (the tables of a smaller budget)",
     )
@@ -124,14 +256,12 @@ def _add_summarize(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="[KEY=]DATASET_ID",
-        help="read ref_min_score/ref_max_score from a local Minari dataset",
+        help="read ref_min_score/ref_max_score from a local Minari dataset (repeatable)",
     )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m confounded_envs.benchmark", description=__doc__
-    )
+    parser = _Parser(prog=PROG, description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
     _add_summarize(sub)
@@ -143,30 +273,35 @@ def _import(module: str) -> ModuleType:
     try:
         return importlib.import_module(f"confounded_envs.benchmark.{module}")
     except ModuleNotFoundError as e:
-        raise ImportError(
+        raise UserError(
             f"the benchmark needs {e.name!r}: pip install 'confounded-envs[benchmark]' "
             "(on CPU machines install torch first, see README)"
         ) from e
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    run_jobs = _import("executors").run_jobs
-    plan = _import("plan")
-    plan_jobs, preflight = plan.plan_jobs, plan.preflight
+def _require(module: str, message: str) -> None:
+    if importlib.util.find_spec(module) is None:
+        raise UserError(message)
 
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    executors = _import("executors")
+    plan = _import("plan")
+    if args.executor == "ray":
+        _require("ray", executors.RAY_MISSING)
     sac = SACConfig(
         policy_lr=args.policy_lr,
         q_lr=args.q_lr,
         batch_size=args.batch_size,
         learning_starts=args.learning_starts,
         buffer_size=args.buffer_size,
-        net_arch=[int(x) for x in parse_list(args.net_arch)],
+        net_arch=args.net_arch,
         device=args.device,
     )
-    jobs = plan_jobs(
+    jobs = plan.plan_jobs(
         parse_list(args.env),
-        parse_list(args.methods) or ["none"],
-        parse_seeds(args.seeds),
+        [m for group in args.methods or [["none"]] for m in group],
+        args.seeds,
         total_steps=args.steps,
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
@@ -181,8 +316,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         sac=sac,
     )
     if not args.no_preflight:
-        preflight(jobs)
-    results = run_jobs(jobs, args.executor, args.workers, args.ray_address)
+        plan.preflight(jobs)
+    results = executors.run_jobs(jobs, args.executor, args.workers, args.ray_address)
     for r in sorted(results, key=lambda r: (r.env, r.method, r.seed)):
         extra = f" (resumed at {r.resumed_from})" if r.resumed_from is not None else ""
         print(f"{r.status:8s} {r.env}/{r.method}/seed{r.seed}: {r.timesteps} steps{extra}")
@@ -196,13 +331,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_summarize(args: argparse.Namespace) -> int:
     sm = _import("summarize")
-    SummaryOptions, summarize = sm.SummaryOptions, sm.summarize  # noqa: N806
-    load_ref_scores, ref_scores_from_minari = sm.load_ref_scores, sm.ref_scores_from_minari
-
-    refs = load_ref_scores(args.ref_scores) if args.ref_scores else {}
+    if not args.no_ci:
+        _require("rliable", sm.RLIABLE_MISSING)
+    refs = sm.load_ref_scores(args.ref_scores) if args.ref_scores else {}
     for spec in args.ref_minari:
-        refs.update(ref_scores_from_minari(spec))
-    opts = SummaryOptions(
+        refs.update(sm.ref_scores_from_minari(spec))
+    opts = sm.SummaryOptions(
         window=args.window,
         baseline=args.baseline,
         ci=not args.no_ci,
@@ -212,12 +346,25 @@ def _cmd_summarize(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         budgets=args.budgets,
     )
-    summary = summarize(args.run_dirs, args.out, opts, plots=not args.no_plots)
+    summary = sm.summarize(args.run_dirs, args.out, opts, plots=not args.no_plots)
     print(summary.markdown)
     print("wrote " + json.dumps([str(f) for f in summary.files]), file=sys.stderr)
     return 0
 
 
+def _one_line_warnings(prog: str) -> Callable[..., None]:
+    """``warnings.showwarning`` for a CLI: ``prog: warning: message``, no source line."""
+
+    def show(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+        print(f"{prog}: warning: {message}", file=sys.stderr)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return {"run": _cmd_run, "summarize": _cmd_summarize}[args.command](args)
+    prog = f"{PROG} {args.command}"
+    command = {"run": _cmd_run, "summarize": _cmd_summarize}[args.command]
+    with warnings.catch_warnings():  # restores the caller's warning display afterwards
+        warnings.showwarning = _one_line_warnings(prog)
+        return run_cli(lambda: command(args), prog, resumable=args.command == "run")

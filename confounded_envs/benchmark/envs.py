@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium.wrappers import FlattenObservation, FrameStackObservation
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs, also in worker processes)
-from confounded_envs.benchmark.config import ARMS, SHAPING_METHODS, RunConfig
+from confounded_envs.benchmark.config import SHAPING_METHODS, RunConfig, check_arm
 from confounded_envs.registry import find_checkpoint, package_registry, parse_confounded_id
 from confounded_envs.wrappers import PotentialShapedReward
 
@@ -83,8 +83,7 @@ def make_env(
     registry: str | None = None,
 ) -> gym.Env:
     """The env ``method`` sees on ``env_id``; ``shaped=False`` drops the PBRS term."""
-    if method not in ARMS:
-        raise ValueError(f"unknown method {method!r}; choose from {list(ARMS)}")
+    check_arm(method)
     kwargs: dict[str, Any] = {}
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = max_episode_steps

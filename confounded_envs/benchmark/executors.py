@@ -8,6 +8,8 @@ write (a shared filesystem), and the package must be installed on every node.
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import traceback
 from collections.abc import Iterator, Sequence
@@ -17,6 +19,7 @@ from multiprocessing import get_context
 from confounded_envs.benchmark.config import RunConfig
 from confounded_envs.benchmark.envs import env_key
 from confounded_envs.benchmark.runner import JobResult, run_job
+from confounded_envs.errors import EXIT_INTERRUPTED, UserError
 
 __all__ = ["EXECUTORS", "run_jobs", "LocalExecutor", "RayExecutor"]
 
@@ -30,7 +33,12 @@ def _failed(cfg: RunConfig, error: BaseException) -> JobResult:
     from confounded_envs.benchmark.results import run_dir
 
     key = env_key(cfg.env_id, cfg.method)
-    text = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    # A mistake in the input says what to fix; only a bug needs its traceback.
+    text = (
+        f"error: {error}"
+        if isinstance(error, UserError)
+        else "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    )
     return JobResult(
         key,
         cfg.method,
@@ -49,6 +57,16 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
+def _exit_quietly_on_sigint() -> None:
+    """In a worker process: Ctrl-C (sent to the whole process group) ends it at once,
+    without a traceback per worker; the main process says how to resume.
+
+    Safe mid-job: rows are written as whole lines and snapshots swapped in complete,
+    so the rerun resumes from the last snapshot.
+    """
+    signal.signal(signal.SIGINT, lambda signum, frame: os._exit(EXIT_INTERRUPTED))
+
+
 def _run_safely(cfg: RunConfig, progress: str) -> JobResult:
     try:
         return run_job(cfg, progress=progress)
@@ -59,6 +77,11 @@ def _run_safely(cfg: RunConfig, progress: str) -> JobResult:
 def _run_in_worker(cfg: RunConfig) -> JobResult:
     _worker_init()
     return _run_safely(cfg, "log")
+
+
+def _init_local_worker() -> None:
+    _exit_quietly_on_sigint()
+    _worker_init()
 
 
 class LocalExecutor:
@@ -78,13 +101,21 @@ class LocalExecutor:
             for cfg in configs:
                 yield _run_safely(cfg, "bar")
             return
-        with ProcessPoolExecutor(self.workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(
+            self.workers, mp_context=get_context("spawn"), initializer=_init_local_worker
+        ) as pool:
             futures = {pool.submit(_run_in_worker, cfg): cfg for cfg in configs}
-            for fut in as_completed(futures):
-                try:
-                    yield fut.result()
-                except Exception as e:  # the worker process itself died
-                    yield _failed(futures[fut], e)
+            try:
+                for fut in as_completed(futures):
+                    try:
+                        yield fut.result()
+                    except Exception as e:  # the worker process itself died
+                        yield _failed(futures[fut], e)
+            except KeyboardInterrupt:
+                # Start no queued job; leaving the block waits only for the running ones
+                # (which Ctrl-C, sent to the process group, has already ended).
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
 
 
 class RayExecutor:

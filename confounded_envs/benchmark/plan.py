@@ -2,15 +2,74 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from confounded_envs.benchmark.config import ARMS, SHAPING_METHODS, RunConfig
-from confounded_envs.benchmark.envs import env_key, make_env
+import gymnasium as gym
 
-__all__ = ["plan_jobs", "preflight"]
+from confounded_envs.benchmark.config import RunConfig, check_arm
+from confounded_envs.benchmark.envs import base_id_of, env_key, make_train_env
+from confounded_envs.errors import UserError
+from confounded_envs.registry import CheckpointNotFoundError, package_registry, parse_confounded_id
+
+__all__ = ["plan_jobs", "preflight", "check_env"]
+
+_SHOWN_IDS = 8  # confounded IDs listed in an error message
+
+
+def _confounded_ids(base_id: str | None = None) -> list[str]:
+    """The registered confounded IDs (of one base task)."""
+    return [
+        k
+        for k in gym.registry
+        if (parsed := parse_confounded_id(k)) and base_id in (None, parsed[0])
+    ]
+
+
+def _some(ids: list[str]) -> str:
+    more = f", ... ({len(ids)} in all)" if len(ids) > _SHOWN_IDS else ""
+    return ", ".join(ids[:_SHOWN_IDS]) + more
+
+
+def check_env(env_id: str, method: str) -> None:
+    """Refuse an env ID that ``method`` cannot train on, before anything is built.
+
+    Every method but ``full`` trains on a confounded (masked) ID; ``full`` takes a
+    confounded ID or its base task. A base task given to another method would
+    silently train the full-state task under that method's name.
+
+    Raises:
+        UserError: naming the confounded IDs to use.
+    """
+    parsed = parse_confounded_id(env_id)
+    if method == "full":
+        base = base_id_of(env_id)
+        if base in gym.registry or package_registry().task(base) is not None:
+            return
+    elif parsed is None:
+        ids = _confounded_ids(env_id) or _confounded_ids()
+        raise UserError(
+            f"{env_id!r} is not a confounded env ID: method {method!r} trains on a masked "
+            f"task (only 'full' trains a base task). Use one of: {_some(ids)}"
+        )
+    elif env_id in gym.registry:
+        return
+    ids = _confounded_ids(parsed[0] if parsed else None) or _confounded_ids()
+    raise UserError(f"unknown env {env_id!r}; registered confounded IDs: {_some(ids)}")
+
+
+def _warn_no_training(cfg: RunConfig) -> None:
+    if cfg.sac.learning_starts >= cfg.total_steps:
+        warnings.warn(
+            f"--learning-starts {cfg.sac.learning_starts} >= --steps {cfg.total_steps}: SAC "
+            "takes only random warm-up steps and never trains; lower --learning-starts "
+            "or raise --steps",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 def plan_jobs(
@@ -20,22 +79,27 @@ def plan_jobs(
 
     ``full`` trains on the base task, so masks of one task share their full runs:
     the duplicates are dropped. Paths are made absolute: worker processes and Ray
-    tasks need not share this process's working directory.
+    tasks need not share this process's working directory. Warns when the SAC
+    warm-up (``learning_starts``) covers the whole budget: such jobs never train.
+
+    Raises:
+        UserError: an unknown method, or an env ID the method cannot train on.
     """
     for name in ("out", "checkpoint_dir", "registry"):
         if settings.get(name) is not None:
             settings[name] = str(Path(settings[name]).resolve())
     template = RunConfig(env_id="", method="none", seed=0, **settings)
+    methods, seeds = [check_arm(m) for m in methods], list(seeds)
     jobs, seen = [], set()
     for env_id in envs:
         for method in methods:
-            if method not in ARMS:
-                raise ValueError(f"unknown method {method!r}; choose from {list(ARMS)}")
+            check_env(env_id, method)
             for seed in seeds:
                 key = (env_key(env_id, method), method, seed)
                 if key not in seen:
                     seen.add(key)
                     jobs.append(replace(template, env_id=env_id, method=method, seed=seed))
+    _warn_no_training(template)
     return jobs
 
 
@@ -43,7 +107,7 @@ def preflight(jobs: Iterable[RunConfig]) -> None:
     """Build each distinct (env, method) once, so a missing potential fails now, not hours in.
 
     Raises:
-        ValueError: e.g. no checkpoint for a shaping method; the message names the
+        UserError: e.g. no checkpoint for a shaping method; the message names the
             ``potentials.fit`` command that makes it.
     """
     checked = set()
@@ -51,12 +115,7 @@ def preflight(jobs: Iterable[RunConfig]) -> None:
         if (cfg.env_id, cfg.method) in checked:
             continue
         checked.add((cfg.env_id, cfg.method))
-        kwargs = {}
-        if cfg.method in SHAPING_METHODS:
-            kwargs = dict(
-                beta=cfg.beta,
-                gamma_pbrs=cfg.gamma_pbrs,
-                checkpoint_dir=cfg.checkpoint_dir,
-                registry=cfg.registry,
-            )
-        make_env(cfg.env_id, cfg.method, frame_stack=cfg.frame_stack, **kwargs).close()
+        try:
+            make_train_env(cfg).close()
+        except (CheckpointNotFoundError, gym.error.Error) as e:
+            raise UserError(f"{cfg.env_id} / {cfg.method}: {e}") from e

@@ -203,7 +203,8 @@ class ResultWriter:
         if fresh:
             for name in (EVAL_FILE, TRAIN_FILE, DONE_FILE):
                 (self.dir / name).unlink(missing_ok=True)
-        self._checked: set[Path] = set()  # files whose header and last line end are checked
+        # The header of each file this writer has checked (and the file's last line end).
+        self._headers: dict[Path, list[str]] = {}
 
     # -- writing ---------------------------------------------------------------
     def write_eval(self, timesteps: int, returns: Sequence[float]) -> None:
@@ -259,7 +260,7 @@ class ResultWriter:
             steps = table.column("timesteps") if table.header else np.empty(0)
             kept = [line for line, t in zip(table.lines, steps, strict=True) if t <= timesteps]
             _write_atomic(path, head + "".join(kept), sync=True)
-        self._checked.clear()
+        self._headers.clear()
 
     def last_eval_timesteps(self) -> int | None:
         if not self.eval_path.is_file():
@@ -274,7 +275,9 @@ class ResultWriter:
 
     def _append(self, path: Path, header: list[str], row: list[Any]) -> None:
         new = not path.is_file() or path.stat().st_size == 0
-        if not new and path not in self._checked:
+        if path in self._headers and self._headers[path] != header:
+            raise ValueError(f"{path} has columns {self._headers[path]}, this row needs {header}")
+        if not new and path not in self._headers:
             self._check_appendable(path, header)
         data = (_csv_line(header) if new else "") + _csv_line(row)
         # One write of whole lines on an O_APPEND descriptor: no half rows, even on a crash.
@@ -285,7 +288,7 @@ class ResultWriter:
                 buf = buf[os.write(fd, buf) :]
         finally:
             os.close(fd)
-        self._checked.add(path)
+        self._headers[path] = header
 
     @staticmethod
     def _check_appendable(path: Path, header: list[str]) -> None:

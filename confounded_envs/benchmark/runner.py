@@ -37,6 +37,7 @@ from confounded_envs.benchmark.results import (
     run_dir,
 )
 from confounded_envs.benchmark.sac import SplitLRSAC, make_sac
+from confounded_envs.errors import UserError
 
 __all__ = ["JobResult", "run_job", "find_snapshot", "save_snapshot"]
 
@@ -177,6 +178,7 @@ class ProtocolCallback(BaseCallback):
             self._evaluate(t, self._eval_index)
             self._eval_index = None
         if self._snapshot_due_now:
+            self.writer.sync()  # the rows up to t on disk before the snapshot that resumes at t
             save_snapshot(self.model, self.writer.dir, {"timesteps": t, "episodes": self.episodes})
             self._snapshot_due_now = False
 
@@ -208,7 +210,7 @@ def _check_compatible(directory: Path, cfg: RunConfig, applied: dict[str, Any]) 
     if saved.get("applied", {}).get("potential_sha256") != applied.get("potential_sha256"):
         diff.append("potential (checkpoint file changed)")
     if diff:
-        raise ValueError(
+        raise UserError(
             f"{directory} holds a run with other settings ({', '.join(diff)}); resuming would "
             "mix them. Use another --out, or delete that run directory to start it over."
         )
