@@ -110,7 +110,8 @@ def _row(path: Path, lineno: int, line: str, header: list[str], cut: bool) -> li
     fields = _fields(line)
     if len(fields) != len(header):
         raise UserError(
-            f"{where}: {len(fields)} fields where the header has {len(header)}: "
+            f"{where}: {len(fields)} field{'s' * (len(fields) != 1)} where the header has "
+            f"{len(header)}: "
             f"a damaged row; {_FIX}"
         )
     values = []
