@@ -188,9 +188,9 @@ def parse_seeds(value: str | int) -> list[int]:
     try:
         seeds = [int(s) for s in parse_list(text)] if "," in text else list(range(int(text)))
     except ValueError:
-        raise UserError(f"--seeds {value!r}: {hint}") from None
+        raise UserError(f"{value!r}: {hint}") from None
     if not seeds or any(not 0 <= s < MAX_TRAIN_SEED for s in seeds):
-        raise UserError(f"--seeds {value!r}: {hint}, each in [0, 2**31)")
+        raise UserError(f"{value!r}: {hint}, each in [0, 2**31)")
     return seeds
 
 

@@ -34,6 +34,11 @@ def _some(ids: list[str]) -> str:
     return ", ".join(ids[:_SHOWN_IDS]) + more
 
 
+def _is_task(env_id: str) -> bool:
+    """Registered, or a task of the package registry (whose module registers it on use)."""
+    return env_id in gym.registry or package_registry().task(env_id) is not None
+
+
 def check_env(env_id: str, method: str) -> None:
     """Refuse an env ID that ``method`` cannot train on, before anything is built.
 
@@ -46,10 +51,9 @@ def check_env(env_id: str, method: str) -> None:
     """
     parsed = parse_confounded_id(env_id)
     if method == "full":
-        base = base_id_of(env_id)
-        if base in gym.registry or package_registry().task(base) is not None:
+        if _is_task(base_id_of(env_id)):
             return
-    elif parsed is None:
+    elif parsed is None and _is_task(env_id):
         ids = _confounded_ids(env_id) or _confounded_ids()
         raise UserError(
             f"{env_id!r} is not a confounded env ID: method {method!r} trains on a masked "
