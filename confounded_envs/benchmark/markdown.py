@@ -36,6 +36,13 @@ def _steps(mean: float, std: float | None) -> str:
     return f"{mean:,.0f}" if std is None else f"{mean:,.0f} ± {std:,.0f}"
 
 
+def _usual_n(n_seeds: pd.Series) -> int:
+    """The seed count a table's cells are not marked with: the most common one of
+    those above 1 (one seed is always marked), the larger on a tie."""
+    multi = n_seeds[n_seeds > 1]
+    return int((multi if len(multi) else n_seeds).mode().max())
+
+
 def _seed_cell(fmt: Formatter, mean: float, std: float, n: int, modal: int) -> str:
     """``mean ± std``, marked with n where it is not the table's usual seed count."""
     if n == 1:
@@ -62,7 +69,7 @@ def _names(methods: list[str]) -> list[str]:
 
 def _env_md(per_env: pd.DataFrame, col: str, fmt: Formatter) -> str:
     methods = order_methods(per_env["method"].unique())
-    modal = int(per_env["n_seeds"].mode().iloc[0])
+    modal = _usual_n(per_env["n_seeds"])
     rows = []
     for env, g in per_env.groupby("env", sort=True):
         by = g.set_index("method")
@@ -145,7 +152,7 @@ def to_markdown(
 
 def _budget_best_md(g: pd.DataFrame, methods: list[str]) -> str:
     by = g.set_index(["budget", "method"])
-    modal = int(g["n_seeds"].mode().iloc[0])
+    modal = _usual_n(g["n_seeds"])
     rows = []
     for b in sorted(g["budget"].unique()):
         cells = [f"{b:,}"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 import types
 
@@ -20,6 +21,7 @@ from confounded_envs.benchmark.summarize import (
     seed_stats,
     summarize,
 )
+from confounded_envs.errors import UserError
 
 HOP, WALK = "ConfoundedHopper-v5-mask2", "ConfoundedWalker2d-v5-mask8"
 FAST = SummaryOptions(reps=300)
@@ -204,3 +206,71 @@ def test_cli_writes_tables_and_plots_and_includes_other_algorithms(tree, capsys)
         assert (tree / name).is_file(), name
     per_seed = pd.read_csv(tree / "per_seed.csv")
     assert {"best", "final", "steps_to_best", "norm_best", "norm_final"} <= set(per_seed)
+
+
+def test_one_seed_cells_say_n_1_instead_of_a_zero_spread(tmp_path):
+    _write(tmp_path, HOP, "none", 0, [100.0, 100.0])
+    _write(tmp_path, HOP, "none", 1, [300.0, 300.0])
+    _write(tmp_path, HOP, "causal", 0, [400.0, 400.0])  # one seed
+    s = summarize(tmp_path, opts=SummaryOptions(reps=200, budgets=(200,)), plots=False)
+    md = s.markdown
+    assert f"| {HOP} | 200 ± 100 | 400 (n=1) |" in md  # best and final tables
+    assert "| 200 | 200 ± 100 | 400 (n=1) |" in md  # budget trend
+    assert "400 ± 0" not in md and "(n=2)" not in md  # 2 seeds: the usual count, unmarked
+    causal = _agg(s, "norm_best", "causal")
+    assert causal["mean"] == pytest.approx(2.0)
+    assert np.isnan(causal["mean_lo"]) and np.isnan(causal["iqm_hi"])  # no zero-width CI
+    assert "| Mean | 1.00 [" in md and "| 2.00 (n=1) |" in md
+
+
+def test_one_seed_per_env_across_envs_gives_no_interval(tmp_path):
+    for env in (HOP, WALK):
+        _write(tmp_path, env, "none", 0, [10.0])
+        _write(tmp_path, env, "causal", 0, [20.0])
+    s = summarize(tmp_path, opts=SummaryOptions(reps=200), plots=False)
+    assert "| Mean | 1.00 (n=1 per env) | 2.00 (n=1 per env) |" in s.markdown
+    assert "[" not in s.markdown.split("## Best return normalised")[1]
+
+
+def test_the_caption_says_when_runs_are_shorter_than_the_window(tmp_path):
+    _write(tmp_path, HOP, "none", 0, [1.0, 2.0, 3.0])
+    _write(tmp_path, HOP, "none", 1, [1.0] * 12)
+    long = summarize(tmp_path, opts=SummaryOptions(ci=False), plots=False).markdown
+    assert (
+        "1 of 2 runs have fewer than 10 evaluations: their best is the mean of all their "
+        "evaluations"
+    ) in long
+    short = summarize(tmp_path, opts=SummaryOptions(window=3, ci=False), plots=False).markdown
+    assert "fewer than" not in short
+
+
+def test_summary_options_refuse_meaningless_values():
+    with pytest.raises(UserError, match="window"):
+        SummaryOptions(window=0)
+    with pytest.raises(UserError, match=r"confidence must be in \(0, 1\)"):
+        SummaryOptions(confidence=1.0)
+
+
+def test_the_split_modules_keep_the_old_import_paths():
+    from confounded_envs.benchmark import config, markdown, refscores, stats
+    from confounded_envs.benchmark import summarize as sm
+
+    assert sm.SummaryOptions is config.SummaryOptions
+    assert sm.DISPLAY is config.DISPLAY and sm.order_methods is config.order_methods
+    assert sm.place_full_runs is stats.place_full_runs and sm.aggregate is stats.aggregate
+    assert sm.normalise is refscores.normalise and sm.load_ref_scores is refscores.load_ref_scores
+    assert sm._md_table is markdown.md_table and sm.to_markdown is markdown.to_markdown
+    assert config.order_methods(["mine", "causal", "none", "full"]) == [
+        "full",
+        "none",
+        "causal",
+        "mine",
+    ]
+
+
+def test_plots_do_not_import_summarize():
+    code = (
+        "import sys, confounded_envs.benchmark.plots; "
+        "assert 'confounded_envs.benchmark.summarize' not in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
