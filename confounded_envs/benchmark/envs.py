@@ -55,6 +55,7 @@ class Float32Observation(gym.ObservationWrapper):
     def __init__(self, env: gym.Env):
         super().__init__(env)
         space = env.observation_space
+        assert isinstance(space, gym.spaces.Box), "MuJoCo tasks have Box observations"
         self.observation_space = gym.spaces.Box(
             space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32
         )

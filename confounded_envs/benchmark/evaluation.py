@@ -88,14 +88,20 @@ def evaluate_policy(
     Returns:
         the undiscounted true return of each episode, shape ``(n_episodes,)``.
     """
-    own_env = isinstance(env, str)
-    if own_env:
+    if isinstance(env, str):
         from confounded_envs.benchmark.envs import make_eval_env
 
-        env = make_eval_env(env)
+        own = make_eval_env(env)
+        try:
+            return evaluate_policy(
+                policy,
+                own,
+                n_episodes=n_episodes,
+                run_seed=run_seed,
+                eval_index=eval_index,
+                seeds=seeds,
+            )
+        finally:
+            own.close()
     seeds = list(seeds) if seeds is not None else eval_seeds(run_seed, eval_index, n_episodes)
-    try:
-        return np.array([_episode_return(policy, env, s) for s in seeds], dtype=np.float64)
-    finally:
-        if own_env:
-            env.close()
+    return np.array([_episode_return(policy, env, s) for s in seeds], dtype=np.float64)

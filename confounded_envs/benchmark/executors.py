@@ -161,6 +161,7 @@ def run_jobs(
     progress: bool = True,
 ) -> list[JobResult]:
     """Run every job on the chosen executor; returns their results in completion order."""
+    runner: LocalExecutor | RayExecutor
     if executor == "local":
         runner = LocalExecutor(workers)
     elif executor == "ray":
@@ -170,7 +171,7 @@ def run_jobs(
     results = []
     bar = None
     if progress and len(configs) > 1:
-        from tqdm.auto import tqdm
+        from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
         bar = tqdm(total=len(configs), desc="jobs", unit="job", file=sys.stderr)
     for res in runner.map(configs):

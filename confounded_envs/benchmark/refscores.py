@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
+import pandas as pd  # type: ignore[import-untyped]
 
 from confounded_envs.benchmark.config import BASELINE
 from confounded_envs.benchmark.envs import base_id_of
@@ -102,7 +102,7 @@ def ref_scores_from_minari(spec: str) -> dict[str, tuple[float, float]]:
     """
     key, _, dataset_id = spec.rpartition("=")
     try:
-        import minari
+        import minari  # type: ignore[import-untyped]
     except ImportError as e:
         raise ImportError(
             "--ref-minari needs minari: pip install 'minari[hdf5]', or give the "
@@ -111,8 +111,8 @@ def ref_scores_from_minari(spec: str) -> dict[str, tuple[float, float]]:
     ds = minari.load_dataset(dataset_id)
     meta = ds.storage.metadata
     if not key:
-        spec_ = getattr(ds, "env_spec", None)
-        key = getattr(spec_, "id", None)
-        if not key:
+        recorded_on = getattr(getattr(ds, "env_spec", None), "id", None)
+        if not recorded_on:
             raise UserError(f"dataset {dataset_id} names no env; pass KEY={dataset_id}")
+        key = str(recorded_on)
     return {key: _min_max(meta, f"Minari dataset {dataset_id}")}

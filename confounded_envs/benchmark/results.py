@@ -208,7 +208,7 @@ class ResultWriter:
         self._headers: dict[Path, list[str]] = {}
 
     # -- writing ---------------------------------------------------------------
-    def write_eval(self, timesteps: int, returns: Sequence[float]) -> None:
+    def write_eval(self, timesteps: int, returns: Sequence[float] | np.ndarray) -> None:
         """One evaluation: its episode returns at ``timesteps`` environment steps."""
         r = np.asarray(returns, dtype=np.float64)
         if r.ndim != 1 or r.size == 0:

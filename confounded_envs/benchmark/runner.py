@@ -21,7 +21,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -124,7 +124,7 @@ class ProtocolCallback(BaseCallback):
         n = self.training_env.num_envs
         self._ret, self._shaped, self._len = np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
         if self.progress == "bar":
-            from tqdm.auto import tqdm
+            from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
             self._bar = tqdm(
                 total=self.cfg.total_steps,
@@ -179,7 +179,8 @@ class ProtocolCallback(BaseCallback):
             self._eval_index = None
         if self._snapshot_due_now:
             self.writer.sync()  # the rows up to t on disk before the snapshot that resumes at t
-            save_snapshot(self.model, self.writer.dir, {"timesteps": t, "episodes": self.episodes})
+            model = cast(SplitLRSAC, self.model)  # run_job trains a SplitLRSAC
+            save_snapshot(model, self.writer.dir, {"timesteps": t, "episodes": self.episodes})
             self._snapshot_due_now = False
 
     def _evaluate(self, t: int, index: int) -> None:

@@ -17,7 +17,9 @@ from stable_baselines3.common.utils import update_learning_rate
 try:  # SB3 >= 2.6; get_schedule_fn is deprecated there
     from stable_baselines3.common.utils import FloatSchedule as _schedule
 except ImportError:  # pragma: no cover - older SB3
-    from stable_baselines3.common.utils import get_schedule_fn as _schedule
+    from stable_baselines3.common.utils import (  # type: ignore[assignment]
+        get_schedule_fn as _schedule,
+    )
 
 from confounded_envs.benchmark.config import SACConfig
 
