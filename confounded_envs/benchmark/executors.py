@@ -8,7 +8,6 @@ write (a shared filesystem), and the package must be installed on every node.
 
 from __future__ import annotations
 
-import os
 import signal
 import sys
 import traceback
@@ -19,7 +18,7 @@ from multiprocessing import get_context
 from confounded_envs.benchmark.config import RunConfig
 from confounded_envs.benchmark.envs import env_key
 from confounded_envs.benchmark.runner import JobResult, run_job
-from confounded_envs.errors import EXIT_INTERRUPTED, UserError
+from confounded_envs.errors import UserError
 
 __all__ = ["EXECUTORS", "run_jobs", "LocalExecutor", "RayExecutor"]
 
@@ -57,14 +56,27 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
-def _exit_quietly_on_sigint() -> None:
-    """In a worker process: Ctrl-C (sent to the whole process group) ends it at once,
-    without a traceback per worker; the main process says how to resume.
+def _ignore_sigint() -> None:
+    """In a worker process: leave Ctrl-C (sent to the whole process group) to the main
+    process, which stops the workers; no worker prints a traceback of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Start no queued job and end the running ones (they ignore Ctrl-C).
 
     Safe mid-job: rows are written as whole lines and snapshots swapped in complete,
-    so the rerun resumes from the last snapshot.
+    so rerunning the command resumes from the last snapshot.
     """
-    signal.signal(signal.SIGINT, lambda signum, frame: os._exit(EXIT_INTERRUPTED))
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        terminate()
+        return
+    # Before shutdown, which forgets the processes.
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
 
 
 def _run_safely(cfg: RunConfig, progress: str) -> JobResult:
@@ -80,7 +92,7 @@ def _run_in_worker(cfg: RunConfig) -> JobResult:
 
 
 def _init_local_worker() -> None:
-    _exit_quietly_on_sigint()
+    _ignore_sigint()
     _worker_init()
 
 
@@ -112,9 +124,7 @@ class LocalExecutor:
                     except Exception as e:  # the worker process itself died
                         yield _failed(futures[fut], e)
             except KeyboardInterrupt:
-                # Start no queued job; leaving the block waits only for the running ones
-                # (which Ctrl-C, sent to the process group, has already ended).
-                pool.shutdown(wait=False, cancel_futures=True)
+                _stop_workers(pool)
                 raise
 
 

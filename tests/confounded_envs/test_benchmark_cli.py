@@ -178,16 +178,17 @@ def test_ctrl_c_during_run_says_how_to_resume_and_exits_130(monkeypatch, capsys,
     assert "Traceback" not in err
 
 
-def test_a_local_worker_ends_quietly_on_ctrl_c():
+def test_local_workers_leave_ctrl_c_to_the_main_process():
     code = (
         "import os, signal, time\n"
-        "from confounded_envs.benchmark.executors import _exit_quietly_on_sigint\n"
-        "_exit_quietly_on_sigint()\n"
+        "from confounded_envs.benchmark.executors import _ignore_sigint\n"
+        "_ignore_sigint()\n"
         "os.kill(os.getpid(), signal.SIGINT)\n"
-        "time.sleep(30)\n"
+        "time.sleep(0.5)\n"
+        "print('still running')\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert (out.returncode, out.stderr) == (130, "")
+    assert (out.returncode, out.stdout, out.stderr) == (0, "still running\n", "")
 
 
 # -- help ---------------------------------------------------------------------------------
