@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -176,6 +179,34 @@ def test_ctrl_c_during_run_says_how_to_resume_and_exits_130(monkeypatch, capsys,
     err = capsys.readouterr().err
     assert f"{PROG} run: interrupted; rerun the same command to resume" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_parallel_workers_quietly_and_exits_130(tmp_path):
+    """A real Ctrl-C (SIGINT to the process group) in the middle of two worker processes."""
+    out, log = tmp_path / "runs", tmp_path / "stderr.txt"
+    argv = _run("--seeds", "2", "--steps", "20000", "--eval-every", "200", "--out", str(out))
+    argv += ["--eval-episodes", "1", "--max-episode-steps", "50", "--workers", "2"]
+    with log.open("w") as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "confounded_envs.benchmark", *argv],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            start_new_session=True,  # its own process group, as a terminal gives it
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
+        try:
+            deadline = time.monotonic() + 120
+            while "step 400:" not in log.read_text() and time.monotonic() < deadline:
+                time.sleep(0.2)
+            os.killpg(proc.pid, signal.SIGINT)
+            rc = proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    text = log.read_text()
+    assert rc == 130 and "Traceback" not in text
+    assert f"{PROG} run: interrupted; rerun the same command to resume" in text
 
 
 def test_local_workers_leave_ctrl_c_to_the_main_process():
