@@ -111,8 +111,7 @@ def _row(path: Path, lineno: int, line: str, header: list[str], cut: bool) -> li
     if len(fields) != len(header):
         raise UserError(
             f"{where}: {len(fields)} field{'s' * (len(fields) != 1)} where the header has "
-            f"{len(header)}: "
-            f"a damaged row; {_FIX}"
+            f"{len(header)}: a damaged row; {_FIX}"
         )
     values = []
     for name, text in zip(header, fields, strict=True):
@@ -144,8 +143,9 @@ def read_result_csv(path: str | Path, partial: str = "error") -> ResultTable:
     path = Path(path)
     with path.open(newline="") as f:
         lines = f.readlines()
-    if not lines:
-        return ResultTable([], np.empty((0, 0)), [])
+    if not lines or (partial == "drop" and not lines[0].endswith("\n")):
+        # Empty, or only a header cut short: no row was written whole.
+        return ResultTable([], np.empty((0, 0)), [], lines[0] if lines else None)
     header = _fields(lines[0])
     if "timesteps" not in header:
         raise UserError(f"{path}, line 1: the header {header} has no 'timesteps' column")
@@ -255,10 +255,13 @@ class ResultWriter:
         for path in (self.eval_path, self.train_path):
             if not path.is_file():
                 continue
+            table = read_result_csv(path, partial="drop")
+            if not table.header:  # nothing whole: the writer starts the file again
+                _write_atomic(path, "", sync=True)
+                continue
             with path.open(newline="") as f:
                 head = f.readline()
-            table = read_result_csv(path, partial="drop")
-            steps = table.column("timesteps") if table.header else np.empty(0)
+            steps = table.column("timesteps")
             kept = [line for line, t in zip(table.lines, steps, strict=True) if t <= timesteps]
             _write_atomic(path, head + "".join(kept), sync=True)
         self._headers.clear()
@@ -301,6 +304,7 @@ class ResultWriter:
             raise ValueError(f"{path} has columns {old}, this row needs {header}")
         if not ends_whole:
             raise UserError(
-                f"{path} ends with a row cut short (no line end); delete that last line "
-                "(a run of our runner: rerun the same command to resume)"
+                f"{path} ends without a line end, as a row cut short does: if its last "
+                "row is complete, end it with a newline, else delete it (a run of our "
+                "runner: rerun the same command to resume)"
             )

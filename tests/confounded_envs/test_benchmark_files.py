@@ -75,6 +75,14 @@ def test_truncate_drops_a_cut_last_row_and_the_run_goes_on(tmp_path):
     assert load_evals(tmp_path)["timesteps"].tolist() == [100, 200, 300]
 
 
+def test_truncate_of_a_file_cut_inside_its_header_starts_it_again(tmp_path):
+    w = ResultWriter(tmp_path, ENV, "none", 0)
+    w.eval_path.write_text("timesteps,mean_ret")  # the first write, cut short
+    w.truncate(1000)
+    w.write_eval(100, [1.0, 1.0])
+    assert load_evals(tmp_path)["timesteps"].tolist() == [100]
+
+
 def test_truncate_refuses_a_damaged_row_that_is_not_the_last_write(tmp_path):
     w = _writer(tmp_path)
     _append(w.eval_path, "15\r\n" + GOOD)
@@ -93,7 +101,7 @@ def test_writer_refuses_to_glue_a_row_onto_a_cut_one(tmp_path):
     w = _writer(tmp_path)
     _append(w.eval_path, "4000,12")
     w2 = ResultWriter(tmp_path, ENV, "none", 0)
-    with pytest.raises(UserError, match="cut short"):
+    with pytest.raises(UserError, match="ends without a line end.*else delete it"):
         w2.write_eval(300, [1.0, 1.0])
     assert w.eval_path.read_text().endswith("4000,12")  # nothing was appended
 
