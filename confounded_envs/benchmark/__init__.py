@@ -22,7 +22,7 @@ import warnings
 from importlib import import_module
 from typing import Any
 
-from confounded_envs.benchmark.config import ARMS, BASELINE, RunConfig, SACConfig
+from confounded_envs.benchmark.config import ARMS, BASELINE, RunConfig, SACConfig, SummaryOptions
 from confounded_envs.benchmark.envs import base_id_of, env_key, make_eval_env, make_train_env
 from confounded_envs.benchmark.evaluation import eval_index_of, eval_seeds, evaluate_policy
 from confounded_envs.benchmark.results import ResultWriter, read_done, run_dir
@@ -38,7 +38,6 @@ _LAZY = {
     "RayExecutor": "executors",
     "plan_jobs": "plan",
     "summarize": "summarize",
-    "SummaryOptions": "summarize",
 }
 
 __all__ = [
@@ -46,6 +45,7 @@ __all__ = [
     "BASELINE",
     "RunConfig",
     "SACConfig",
+    "SummaryOptions",
     "ResultWriter",
     "base_id_of",
     "env_key",
