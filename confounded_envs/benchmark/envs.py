@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium.wrappers import FlattenObservation, FrameStackObservation
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs, also in worker processes)
-from confounded_envs.benchmark.config import ARMS, SHAPING_METHODS, RunConfig
+from confounded_envs.benchmark.config import SHAPING_METHODS, RunConfig, check_arm
 from confounded_envs.registry import package_registry, parse_confounded_id
 from confounded_envs.wrappers import PotentialShapedReward
 
@@ -55,6 +55,7 @@ class Float32Observation(gym.ObservationWrapper):
     def __init__(self, env: gym.Env):
         super().__init__(env)
         space = env.observation_space
+        assert isinstance(space, gym.spaces.Box), "MuJoCo tasks have Box observations"
         self.observation_space = gym.spaces.Box(
             space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32
         )
@@ -83,8 +84,7 @@ def make_env(
     registry: str | None = None,
 ) -> gym.Env:
     """The env ``method`` sees on ``env_id``; ``shaped=False`` drops the PBRS term."""
-    if method not in ARMS:
-        raise ValueError(f"unknown method {method!r}; choose from {list(ARMS)}")
+    check_arm(method)
     kwargs: dict[str, Any] = {}
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = max_episode_steps

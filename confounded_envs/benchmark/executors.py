@@ -8,6 +8,7 @@ write (a shared filesystem), and the package must be installed on every node.
 
 from __future__ import annotations
 
+import signal
 import sys
 import traceback
 from collections.abc import Iterator, Sequence
@@ -17,6 +18,7 @@ from multiprocessing import get_context
 from confounded_envs.benchmark.config import RunConfig
 from confounded_envs.benchmark.envs import env_key
 from confounded_envs.benchmark.runner import JobResult, run_job
+from confounded_envs.errors import UserError
 
 __all__ = ["EXECUTORS", "run_jobs", "LocalExecutor", "RayExecutor"]
 
@@ -30,7 +32,12 @@ def _failed(cfg: RunConfig, error: BaseException) -> JobResult:
     from confounded_envs.benchmark.results import run_dir
 
     key = env_key(cfg.env_id, cfg.method)
-    text = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    # A mistake in the input says what to fix; only a bug needs its traceback.
+    text = (
+        f"error: {error}"
+        if isinstance(error, UserError)
+        else "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    )
     return JobResult(
         key,
         cfg.method,
@@ -49,6 +56,29 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
+def _ignore_sigint() -> None:
+    """In a worker process: leave Ctrl-C (sent to the whole process group) to the main
+    process, which stops the workers; no worker prints a traceback of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Start no queued job and end the running ones (they ignore Ctrl-C).
+
+    Safe mid-job: rows are written as whole lines and snapshots swapped in complete,
+    so rerunning the command resumes from the last snapshot.
+    """
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        terminate()
+        return
+    # Before shutdown, which forgets the processes.
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+
+
 def _run_safely(cfg: RunConfig, progress: str) -> JobResult:
     try:
         return run_job(cfg, progress=progress)
@@ -59,6 +89,11 @@ def _run_safely(cfg: RunConfig, progress: str) -> JobResult:
 def _run_in_worker(cfg: RunConfig) -> JobResult:
     _worker_init()
     return _run_safely(cfg, "log")
+
+
+def _init_local_worker() -> None:
+    _ignore_sigint()
+    _worker_init()
 
 
 class LocalExecutor:
@@ -78,13 +113,19 @@ class LocalExecutor:
             for cfg in configs:
                 yield _run_safely(cfg, "bar")
             return
-        with ProcessPoolExecutor(self.workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(
+            self.workers, mp_context=get_context("spawn"), initializer=_init_local_worker
+        ) as pool:
             futures = {pool.submit(_run_in_worker, cfg): cfg for cfg in configs}
-            for fut in as_completed(futures):
-                try:
-                    yield fut.result()
-                except Exception as e:  # the worker process itself died
-                    yield _failed(futures[fut], e)
+            try:
+                for fut in as_completed(futures):
+                    try:
+                        yield fut.result()
+                    except Exception as e:  # the worker process itself died
+                        yield _failed(futures[fut], e)
+            except KeyboardInterrupt:
+                _stop_workers(pool)
+                raise
 
 
 class RayExecutor:
@@ -130,6 +171,7 @@ def run_jobs(
     progress: bool = True,
 ) -> list[JobResult]:
     """Run every job on the chosen executor; returns their results in completion order."""
+    runner: LocalExecutor | RayExecutor
     if executor == "local":
         runner = LocalExecutor(workers)
     elif executor == "ray":
@@ -139,7 +181,7 @@ def run_jobs(
     results = []
     bar = None
     if progress and len(configs) > 1:
-        from tqdm.auto import tqdm
+        from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
         bar = tqdm(total=len(configs), desc="jobs", unit="job", file=sys.stderr)
     for res in runner.map(configs):

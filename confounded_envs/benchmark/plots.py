@@ -6,19 +6,15 @@ import re
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
+import pandas as pd  # type: ignore[import-untyped]
 from matplotlib.axes import Axes
 
 # Figure without pyplot renders with the Agg canvas and leaves the caller's pyplot
 # backend alone (no display needed on clusters and CI).
 from matplotlib.figure import Figure
 
-from confounded_envs.benchmark.summarize import (
-    DISPLAY,
-    METRICS,
-    order_methods,
-    place_full_runs,
-)
+from confounded_envs.benchmark.config import DISPLAY, order_methods
+from confounded_envs.benchmark.stats import METRICS, place_full_runs
 
 __all__ = ["plot_learning_curves", "plot_aggregates"]
 

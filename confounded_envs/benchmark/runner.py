@@ -21,7 +21,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -37,6 +37,7 @@ from confounded_envs.benchmark.results import (
     run_dir,
 )
 from confounded_envs.benchmark.sac import SplitLRSAC, make_sac
+from confounded_envs.errors import UserError
 
 __all__ = ["JobResult", "run_job", "find_snapshot", "save_snapshot"]
 
@@ -123,7 +124,7 @@ class ProtocolCallback(BaseCallback):
         n = self.training_env.num_envs
         self._ret, self._shaped, self._len = np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
         if self.progress == "bar":
-            from tqdm.auto import tqdm
+            from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
             self._bar = tqdm(
                 total=self.cfg.total_steps,
@@ -177,7 +178,9 @@ class ProtocolCallback(BaseCallback):
             self._evaluate(t, self._eval_index)
             self._eval_index = None
         if self._snapshot_due_now:
-            save_snapshot(self.model, self.writer.dir, {"timesteps": t, "episodes": self.episodes})
+            self.writer.sync()  # the rows up to t on disk before the snapshot that resumes at t
+            model = cast(SplitLRSAC, self.model)  # run_job trains a SplitLRSAC
+            save_snapshot(model, self.writer.dir, {"timesteps": t, "episodes": self.episodes})
             self._snapshot_due_now = False
 
     def _evaluate(self, t: int, index: int) -> None:
@@ -208,7 +211,7 @@ def _check_compatible(directory: Path, cfg: RunConfig, applied: dict[str, Any]) 
     if saved.get("applied", {}).get("potential_sha256") != applied.get("potential_sha256"):
         diff.append("potential (checkpoint file changed)")
     if diff:
-        raise ValueError(
+        raise UserError(
             f"{directory} holds a run with other settings ({', '.join(diff)}); resuming would "
             "mix them. Use another --out, or delete that run directory to start it over."
         )
