@@ -103,7 +103,7 @@ def _heads_batch(x, w1, b1, ws, bs, wo, bo, use_min, out):  # pragma: no cover -
 
 def _has_scipy_blas() -> bool:
     try:
-        import scipy.linalg.cython_blas  # type: ignore[import-untyped]  # noqa: F401
+        import scipy.linalg.cython_blas  # noqa: F401
     except ImportError:
         return False
     return True

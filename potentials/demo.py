@@ -18,9 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from confounded_envs.argtypes import positive_int
+from confounded_envs.argparsing import DefaultsHelpFormatter, OneLineErrorParser, positive_int
 from confounded_envs.errors import run_cli
-from potentials.helpformat import DefaultsHelpFormatter
 
 PROG = "python -m potentials.demo"
 ENV_ID = "ConfoundedHopper-v5-mask2"
@@ -28,7 +27,7 @@ LEVELS = ["tiny-random", "tiny-damped", "tiny-still"]
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineErrorParser(
         prog=PROG,
         description="The whole path in seconds: tiny data, a causal potential, SAC on the "
         "shaped env.",

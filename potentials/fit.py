@@ -30,10 +30,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from confounded_envs.argtypes import positive_int
+from confounded_envs.argparsing import DefaultsHelpFormatter, OneLineErrorParser, positive_int
 from confounded_envs.errors import UserError, run_cli
 from potentials.diskfull import disk_full_is_user_error
-from potentials.helpformat import DefaultsHelpFormatter
 from potentials.hyperparams import argtype, check_config
 
 __all__ = ["METHOD_SPECS", "build_parser", "fit", "evaluate_checkpoint", "main"]
@@ -98,7 +97,7 @@ def _add_config_flags(p: argparse.ArgumentParser, cls: type) -> None:
 
 def build_parser(method_name: str = "causal") -> argparse.ArgumentParser:
     """The CLI's parser, with the flags of ``method_name``'s config."""
-    p = argparse.ArgumentParser(
+    p = OneLineErrorParser(
         prog=PROG, description=DESCRIPTION, formatter_class=DefaultsHelpFormatter
     )
     p.add_argument("--env", required=True, help="confounded env ID, e.g. ConfoundedHopper-v5-mask2")

@@ -23,38 +23,19 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from confounded_envs.argtypes import (
+from confounded_envs.argparsing import (
     finite_float,
+    fraction,
+    nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
+    rate,
     unit_interval,
 )
 from confounded_envs.errors import UserError
 
 __all__ = ["KINDS", "argtype", "check_config"]
-
-
-def _float(text: str, ok: Callable[[float], bool], what: str) -> float:
-    value = finite_float(text)
-    if not ok(value):
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
-    return value
-
-
-def nonnegative_float(text: str) -> float:
-    """A finite number >= 0 (weight decays, penalty weights)."""
-    return _float(text, lambda v: v >= 0, "a finite number >= 0")
-
-
-def rate(text: str) -> float:
-    """A number in (0, 1] (Polyak rates: 0 would never update the targets)."""
-    return _float(text, lambda v: 0 < v <= 1, "a number in (0, 1]")
-
-
-def fraction(text: str) -> float:
-    """A number in [0, 1) (held-out shares: 1 would leave nothing to train on)."""
-    return _float(text, lambda v: 0 <= v < 1, "a number in [0, 1)")
 
 
 # kind -> (argparse type, what it means); the type also checks library values (as text).

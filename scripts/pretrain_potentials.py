@@ -22,7 +22,7 @@ from pathlib import Path
 
 import yaml
 
-from confounded_envs.argtypes import positive_int
+from confounded_envs.argparsing import positive_int
 from confounded_envs.checkpoints import sha256_file
 from confounded_envs.registry import PACKAGE_DIR, package_registry
 from potentials import checkpoint_report, fit

@@ -15,9 +15,11 @@ import sys
 import warnings
 from collections.abc import Callable, Sequence
 from types import ModuleType
-from typing import Any, NoReturn
+from typing import Any
 
-from confounded_envs.argtypes import (
+from confounded_envs.argparsing import (
+    DefaultsHelpFormatter,
+    OneLineErrorParser,
     finite_float,
     nonnegative_int,
     open_unit_interval,
@@ -37,31 +39,6 @@ DESCRIPTION = (
     "and plots from a results tree."
 )
 _D = SACConfig()
-
-
-class _Parser(argparse.ArgumentParser):
-    """A usage error is one line, ``prog: error: ...``, and exit 2 (no usage dump)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
-class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows a flag's default only when there is one: not for required flags, switches,
-    or defaults of None or empty (which would print "(default: None)")."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        default = action.default
-        no_default = (
-            action.required
-            or not action.option_strings
-            or default is None
-            or default is False  # a switch (store_true)
-            or default == argparse.SUPPRESS
-            or (isinstance(default, (list, tuple)) and not default)
-        )
-        return text if no_default or "%(default)" in text else text + " (default: %(default)s)"
 
 
 def _type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
@@ -109,7 +86,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         help="train and evaluate (env, method, seed) jobs",
         description="Train SAC per (env, method, seed), evaluate it on the unshaped "
         "reward, snapshot it; rerunning the same command resumes stopped runs.",
-        formatter_class=_HelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument(
         "--env",
@@ -215,7 +192,7 @@ def _add_summarize(sub: argparse._SubParsersAction) -> None:
         help="the paper's tables and plots from a results tree",
         description="Score every <env>/<method>/seed<k>/eval.csv below the results "
         "trees; write summary.md (also printed), CSVs and PNG plots.",
-        formatter_class=_HelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("run_dirs", nargs="+", help="results tree(s); several are merged")
     p.add_argument("--out", default=None, help="where to write (default: the first RUN_DIR)")
@@ -261,7 +238,7 @@ def _add_summarize(sub: argparse._SubParsersAction) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description=DESCRIPTION)
+    parser = OneLineErrorParser(prog=PROG, description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
     _add_summarize(sub)

@@ -181,7 +181,7 @@ def run_jobs(
     results = []
     bar = None
     if progress and len(configs) > 1:
-        from tqdm.auto import tqdm  # type: ignore[import-untyped]
+        from tqdm.auto import tqdm
 
         bar = tqdm(total=len(configs), desc="jobs", unit="job", file=sys.stderr)
     for res in runner.map(configs):

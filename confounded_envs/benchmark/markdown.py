@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-import pandas as pd  # type: ignore[import-untyped]
+import pandas as pd
 
 from confounded_envs.benchmark.config import DISPLAY, SummaryOptions, order_methods
 from confounded_envs.benchmark.stats import METRICS

@@ -6,7 +6,7 @@ import re
 from pathlib import Path
 
 import numpy as np
-import pandas as pd  # type: ignore[import-untyped]
+import pandas as pd
 from matplotlib.axes import Axes
 
 # Figure without pyplot renders with the Agg canvas and leaves the caller's pyplot

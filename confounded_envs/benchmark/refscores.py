@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd  # type: ignore[import-untyped]
+import pandas as pd
 
 from confounded_envs.benchmark.config import BASELINE
 from confounded_envs.benchmark.envs import base_id_of
@@ -102,7 +102,7 @@ def ref_scores_from_minari(spec: str) -> dict[str, tuple[float, float]]:
     """
     key, _, dataset_id = spec.rpartition("=")
     try:
-        import minari  # type: ignore[import-untyped]
+        import minari
     except ImportError as e:
         raise ImportError(
             "--ref-minari needs minari: pip install 'minari[hdf5]', or give the "

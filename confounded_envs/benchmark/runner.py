@@ -124,7 +124,7 @@ class ProtocolCallback(BaseCallback):
         n = self.training_env.num_envs
         self._ret, self._shaped, self._len = np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
         if self.progress == "bar":
-            from tqdm.auto import tqdm  # type: ignore[import-untyped]
+            from tqdm.auto import tqdm
 
             self._bar = tqdm(
                 total=self.cfg.total_steps,

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import pandas as pd  # type: ignore[import-untyped]
+import pandas as pd
 
 from confounded_envs.benchmark.config import SummaryOptions, order_methods
 from confounded_envs.benchmark.envs import base_id_of
@@ -101,7 +101,7 @@ def _per_env(scores: pd.DataFrame, col: str) -> list[np.ndarray]:
 def _aggregates(*per_env: np.ndarray) -> np.ndarray:
     """[mean, median, IQM] of per-env score arrays (runs may differ per env), as rliable."""
     means = np.array([a.mean() for a in per_env])
-    from scipy.stats import trim_mean  # type: ignore[import-untyped]
+    from scipy.stats import trim_mean
 
     return np.array(
         [means.mean(), np.median(means), trim_mean(np.concatenate(per_env), proportiontocut=0.25)]
@@ -110,7 +110,7 @@ def _aggregates(*per_env: np.ndarray) -> np.ndarray:
 
 def _intervals(per_env: list[np.ndarray], opts: SummaryOptions) -> np.ndarray:
     try:
-        from rliable import library as rly  # type: ignore[import-untyped]
+        from rliable import library as rly
     except ImportError as e:
         raise ImportError(RLIABLE_MISSING) from e
     with warnings.catch_warnings():

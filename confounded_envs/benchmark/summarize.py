@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import pandas as pd  # type: ignore[import-untyped]
+import pandas as pd
 
 from confounded_envs.benchmark.config import DISPLAY, METHOD_ORDER, SummaryOptions, order_methods
 from confounded_envs.benchmark.markdown import budget_markdown, md_table, to_markdown

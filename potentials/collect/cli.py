@@ -6,14 +6,18 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from confounded_envs.argtypes import nonnegative_int, positive_int
+from confounded_envs.argparsing import (
+    DefaultsHelpFormatter,
+    OneLineErrorParser,
+    nonnegative_int,
+    positive_int,
+)
 from confounded_envs.errors import UserError, run_cli
 from potentials.collect.common import log
 from potentials.collect.levels import TINY_LEVELS, check_collectable
 from potentials.collect.report import report, update_doc
 from potentials.collect.sac import collect_sac
 from potentials.collect.tiny import collect_tiny
-from potentials.helpformat import DefaultsHelpFormatter
 from potentials.minari_io import fetch_dataset
 
 __all__ = ["PROG", "main", "parser"]
@@ -89,7 +93,7 @@ def _add_recording_flags(p: argparse.ArgumentParser) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineErrorParser(
         prog=PROG,
         description="Make offline datasets (Minari format, full observations) locally.",
         formatter_class=DefaultsHelpFormatter,
