@@ -23,7 +23,7 @@ alternatives every step instead (the slow reference; same target formula).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
@@ -319,14 +319,7 @@ def fit_causal(
     """
     torch.manual_seed(cfg.seed)
     t = arrays.tensors()
-    trainer = Trainer(
-        run_dir,
-        asdict(cfg),
-        seed=cfg.seed,
-        progress=progress,
-        data_fingerprint=arrays.fingerprint(),
-        extendable=("value_epochs",),
-    )
+    trainer = Trainer.for_fit(run_dir, cfg, arrays, progress, "value_epochs")
     policy, model = _models(t["s"].shape[1], t["x"].shape[1], cfg)
     hist1 = _phase1(t, policy, model, cfg, trainer)
     policy.requires_grad_(False)

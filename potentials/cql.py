@@ -22,7 +22,7 @@ checkpoint (``action_noise``), so it is deterministic; see
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
@@ -237,14 +237,7 @@ def fit_cql(
     """
     t = arrays.tensors()
     d, a = t["s"].shape[1], t["x"].shape[1]
-    trainer = Trainer(
-        run_dir,
-        asdict(cfg),
-        seed=cfg.seed,
-        progress=progress,
-        data_fingerprint=arrays.fingerprint(),
-        extendable=("epochs",),
-    )
+    trainer = Trainer.for_fit(run_dir, cfg, arrays, progress, "epochs")
     learner = _Learner(d, a, cfg)
     done = t["terminated"].float()
     n = len(t["y"])

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import json
 import os
 from collections.abc import Callable
@@ -105,6 +106,22 @@ class Trainer:
         self._check_config(config)
         if data_fingerprint is not None:
             self._check_data(data_fingerprint)
+
+    @classmethod
+    def for_fit(
+        cls, run_dir: str | Path, cfg: Any, arrays: Any, progress: bool, extendable: str
+    ) -> Trainer:
+        """The trainer of one potential fit: its config dataclass is the run's config, its
+        seed the generator's, and the data's fingerprint guards resumes; ``extendable``
+        names the last phase's epoch count (what may grow between runs)."""
+        return cls(
+            run_dir,
+            dataclasses.asdict(cfg),
+            seed=cfg.seed,
+            progress=progress,
+            data_fingerprint=arrays.fingerprint(),
+            extendable=(extendable,),
+        )
 
     def _check_data(self, fingerprint: str) -> None:
         """Snapshots of other data must not be resumed: the weights would be silently wrong."""

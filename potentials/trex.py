@@ -28,7 +28,7 @@ mean 0, std 1 over the data's states (folded into the last layer), so
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
@@ -226,14 +226,7 @@ def fit_trex(
 def _fit(arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path, progress: bool) -> FitOutput:
     s = torch.as_tensor(np.asarray(arrays.s, dtype=np.float32))
     train, val = _split(Episodes.from_arrays(arrays.episode, arrays.y), cfg)
-    trainer = Trainer(
-        run_dir,
-        asdict(cfg),
-        seed=cfg.seed,
-        progress=progress,
-        data_fingerprint=arrays.fingerprint(),
-        extendable=("epochs",),
-    )
+    trainer = Trainer.for_fit(run_dir, cfg, arrays, progress, "epochs")
     torch.manual_seed(cfg.seed + 3)  # network init
     net = HeadsMLP(s.shape[1], 1, cfg.hidden, cfg.layers)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
