@@ -28,6 +28,8 @@ def _one_torch_thread():
 def _no_user_registry(tmp_path_factory, monkeypatch):
     """Tests never see the developer's own ~/.config/confounded-envs/registry.yaml."""
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.mktemp("xdg")))
+    # ... nor write resumable work dirs into the developer's ~/.cache
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg-cache")))
     monkeypatch.delenv("CONFOUNDED_ENVS_REGISTRY", raising=False)
     monkeypatch.delenv("CONFOUNDED_ENVS_CHECKPOINTS", raising=False)
 

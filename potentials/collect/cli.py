@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from confounded_envs.argparsing import (
     DefaultsHelpFormatter,
@@ -18,6 +19,7 @@ from potentials.collect.levels import TINY_LEVELS, check_collectable
 from potentials.collect.report import report, update_doc
 from potentials.collect.sac import collect_sac
 from potentials.collect.tiny import collect_tiny
+from potentials.collect.workdir import default_out_dir
 from potentials.minari_io import fetch_dataset
 
 __all__ = ["PROG", "main", "parser"]
@@ -46,7 +48,12 @@ def _add_sac_flags(p: argparse.ArgumentParser) -> None:
         help="SAC steps per level, increasing, e.g. 10000,40000,120000 "
         "(default: 1/12, 1/3 and 1 of --steps)",
     )
-    g.add_argument("--out-dir", default="runs/collect", help="work dir root: <out-dir>/<task>/")
+    g.add_argument(
+        "--out-dir",
+        type=Path,
+        default=default_out_dir(),
+        help="work dir root: <out-dir>/<task>/ (resumable SAC state)",
+    )
     g.add_argument(
         "--checkpoint-every",
         type=positive_int,

@@ -13,7 +13,7 @@ from potentials.collect.common import log, returns
 from potentials.collect.levels import check_budgets, check_collectable, default_budgets
 from potentials.collect.snapshots import record_levels, write_sac_levels
 from potentials.collect.train import train_to_budgets
-from potentials.collect.workdir import SacRun, load_state
+from potentials.collect.workdir import SacRun, default_out_dir, load_state
 
 __all__ = ["collect_sac"]
 
@@ -99,7 +99,7 @@ def collect_sac(
     steps_per_level: int | None = 100_000,
     episodes_per_level: int | None = None,
     seed: int = 0,
-    out_dir: str | Path = "runs/collect",
+    out_dir: str | Path | None = None,
     checkpoint_every: int = 10_000,
     threads: int = 1,
     learning_starts: int | None = None,
@@ -111,7 +111,8 @@ def collect_sac(
 ) -> dict[str, Any]:
     """Train the full-state SAC behaviour policy, record the levels, write the datasets.
 
-    Resumable: rerun with the same arguments after a kill. ``stop_after_steps`` stops
+    Resumable: rerun with the same arguments after a kill (``out_dir`` default:
+    :func:`~potentials.collect.workdir.default_out_dir`). ``stop_after_steps`` stops
     (as a kill would) after the first checkpoint at or past that many steps (tests).
     Returns a summary: ``resumed_from``, ``timesteps``, ``datasets``, ``work_dir``, ``levels``.
 
@@ -126,7 +127,7 @@ def collect_sac(
         levels,
         budgets,
         steps,
-        out_dir=out_dir,
+        out_dir=default_out_dir() if out_dir is None else out_dir,
         steps_per_level=steps_per_level,
         episodes_per_level=episodes_per_level,
         seed=seed,

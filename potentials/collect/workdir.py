@@ -9,6 +9,7 @@ are deleted, so a kill at any point leaves a valid pair to resume from.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,17 @@ from confounded_envs.errors import UserError
 from potentials.collect.common import atomic_json
 from potentials.diskfull import disk_full_is_user_error
 
-__all__ = ["SacRun", "load_state", "save_checkpoint"]
+__all__ = ["SacRun", "default_out_dir", "load_state", "save_checkpoint"]
+
+
+def default_out_dir() -> Path:
+    """``$XDG_CACHE_HOME/confounded-envs/collect`` (default ``~/.cache/...``).
+
+    Why not the working directory: the work dir holds hours of resumable SAC state
+    (models, replay buffers); a cache outside any checkout survives a fresh clone.
+    """
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "confounded-envs" / "collect"
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import errno
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -192,3 +193,15 @@ def test_disk_full_while_writing_a_dataset_leaves_no_half_dataset(minari_tmp, mo
         )
     assert not is_local("confounded/hopper/z-v0")
     assert not (minari_tmp / "confounded" / "hopper" / "z-v0").exists()
+
+
+def test_work_dir_defaults_to_the_user_cache(monkeypatch, tmp_path):
+    """SAC state lives outside the checkout, so a fresh clone can still resume."""
+    from potentials.collect.cli import parser
+    from potentials.collect.workdir import default_out_dir
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert default_out_dir() == tmp_path / "confounded-envs" / "collect"
+    assert parser().parse_args(["--task", "Hopper-v5"]).out_dir == default_out_dir()
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert default_out_dir() == Path.home() / ".cache" / "confounded-envs" / "collect"
