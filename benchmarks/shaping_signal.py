@@ -32,9 +32,9 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from confounded_envs.benchmark.envs import make_env
+from confounded_envs.benchmark.markdown import md_table
 from confounded_envs.benchmark.runner import find_snapshot
 from confounded_envs.benchmark.sac import SplitLRSAC
-from confounded_envs.benchmark.summarize import _md_table
 
 SEED_BASE = 10**8  # far from the protocol's training and evaluation seeds
 
@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> None:
     if not rows:
         raise SystemExit(f"no run with a snapshot under {args.run_root / args.env}")
 
-    table = _md_table(HEADER, rows)
+    table = md_table(HEADER, rows)
     if args.out is not None:
         stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
         cmd = (

@@ -24,7 +24,7 @@ from pathlib import Path
 import pandas as pd
 
 from confounded_envs.benchmark.config import DISPLAY, METHOD_ORDER, SummaryOptions, order_methods
-from confounded_envs.benchmark.markdown import budget_markdown, md_table, to_markdown
+from confounded_envs.benchmark.markdown import budget_markdown, to_markdown
 from confounded_envs.benchmark.refscores import load_ref_scores, normalise, ref_scores_from_minari
 from confounded_envs.benchmark.results import EVAL_FILE, read_result_csv
 from confounded_envs.benchmark.stats import (
@@ -60,7 +60,6 @@ __all__ = [
     "to_markdown",
 ]
 
-_md_table = md_table  # the old private name (benchmarks/shaping_signal.py imports it)
 
 
 @dataclass

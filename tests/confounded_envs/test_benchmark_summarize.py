@@ -259,7 +259,7 @@ def test_the_split_modules_keep_the_old_import_paths():
     assert sm.DISPLAY is config.DISPLAY and sm.order_methods is config.order_methods
     assert sm.place_full_runs is stats.place_full_runs and sm.aggregate is stats.aggregate
     assert sm.normalise is refscores.normalise and sm.load_ref_scores is refscores.load_ref_scores
-    assert sm._md_table is markdown.md_table and sm.to_markdown is markdown.to_markdown
+    assert sm.to_markdown is markdown.to_markdown
     assert config.order_methods(["mine", "causal", "none", "full"]) == [
         "full",
         "none",
