@@ -105,13 +105,13 @@ def resolve_shaping(
             entry = find_checkpoint(env_id, shaping, registry, checkpoint_dir)
         except CheckpointNotFoundError as e:
             raise CheckpointNotFoundError(
-                f"{e} Make one with\n  {fit_command(env_id, shaping, _task(base_id))}"
+                f"{e} Make one with: {fit_command(env_id, shaping, _task(base_id))}"
             ) from None
         if entry is None:
             raise CheckpointNotFoundError(
-                f"no {shaping!r} potential is registered for {env_id}. Make one with\n  "
-                f"{fit_command(env_id, shaping, _task(base_id))}\nor pass shaping=PATH to a "
-                "checkpoint, registry=FILE or checkpoint_dir=DIR."
+                f"no {shaping!r} potential is registered for {env_id}; pass shaping=PATH to "
+                "a checkpoint, registry=FILE or checkpoint_dir=DIR, or make one with: "
+                f"{fit_command(env_id, shaping, _task(base_id))}"
             )
         ckpt = load_checkpoint(
             entry.path,

@@ -194,9 +194,9 @@ def fetch_dataset(
     if not download:
         raise DatasetNotFoundError(
             f"dataset {dataset_id!r} is not in the local Minari directory "
-            f"{_root_description()}. Make it with\n  {collect_command(dataset_id)}\n"
-            "(with MINARI_DATASETS_PATH set to the same directory), or, for an official "
-            "Minari ID, pass --download / download=True where the Minari remote is reachable."
+            f"{_root_description()}; make it with: {collect_command(dataset_id)} (with the "
+            "same MINARI_DATASETS_PATH), or, for an official Minari ID, pass --download / "
+            "download=True where the Minari remote is reachable."
         )
     host, port, remote = remote_endpoint()
     proxy = os.environ.get("HTTPS_PROXY") or os.environ.get("https_proxy")

@@ -419,3 +419,17 @@ def test_save_refuses_metadata_that_load_would_refuse(tmp_path):
     with pytest.raises(CheckpointError, match="obs_std must be finite and > 0"):
         save_checkpoint(tmp_path / "bad", ckpt.tensors, bad)
     assert not (tmp_path / "bad.safetensors").exists()
+
+
+@pytest.mark.parametrize("where", ["checkpoint_dir", "nothing registered"])
+def test_missing_potential_is_one_line_with_the_fit_command(tmp_path, where):
+    """The fix (the fit command) is in the message, on the same line as the problem."""
+    if where == "checkpoint_dir":
+        kwargs = {"checkpoint_dir": tmp_path}
+        env_id = ID
+    else:
+        env_id = confounded_envs.register_confounded("Hopper-v5", mask=[4])  # none packaged
+        kwargs = {}
+    with pytest.raises(CheckpointNotFoundError) as e:
+        gym.make(env_id, shaping="causal", **kwargs)
+    assert "\n" not in str(e.value) and "python -m potentials.fit --env " + env_id in str(e.value)

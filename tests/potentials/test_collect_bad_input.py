@@ -205,3 +205,14 @@ def test_work_dir_defaults_to_the_user_cache(monkeypatch, tmp_path):
     assert parser().parse_args(["--task", "Hopper-v5"]).out_dir == default_out_dir()
     monkeypatch.delenv("XDG_CACHE_HOME")
     assert default_out_dir() == Path.home() / ".cache" / "confounded-envs" / "collect"
+
+
+def test_missing_dataset_is_one_line_with_the_collect_command(minari_tmp):
+    from potentials.minari_io import DatasetNotFoundError, fetch_dataset
+
+    with pytest.raises(DatasetNotFoundError) as e:
+        fetch_dataset("confounded/hopper/expert-v0")
+    msg = str(e.value)
+    assert "\n" not in msg and str(minari_tmp) in msg
+    assert "python -m potentials.collect --task Hopper-v5 --levels " in msg
+    assert isinstance(e.value, UserError)
