@@ -61,7 +61,6 @@ __all__ = [
 ]
 
 
-
 @dataclass
 class Summary:
     """The tables ``summarize`` writes, as DataFrames, and the markdown it prints."""
