@@ -1,6 +1,6 @@
 """Transitions/s of each phase of the causal fit at the paper's settings, on synthetic data.
 
-    python benchmarks/fit_throughput.py [--steps 40] [--threads 2] [--out docs/fit_throughput.md]
+    python benchmarks/fit_throughput.py [--steps 40] [--threads 1] [--out docs/fit_throughput.md]
 
 Hopper's masked size (10 state dims, 3 action dims), batch 1028, K = 25
 alternatives, twin 4x128 value networks. Phase 2 is timed three ways:
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from confounded_envs.argparsing import add_threads_flag
 from potentials.causal import (
     CausalConfig,
     _models,
@@ -61,7 +62,7 @@ def _timed(fn) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=40, help="gradient steps timed per variant")
-    p.add_argument("--threads", type=int, default=2)
+    add_threads_flag(p)
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args()
     torch.set_num_threads(args.threads)

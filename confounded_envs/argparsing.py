@@ -25,7 +25,9 @@ from collections.abc import Callable
 from typing import NoReturn
 
 __all__ = [
+    "THREADS_HELP",
     "DefaultsHelpFormatter",
+    "add_threads_flag",
     "OneLineErrorParser",
     "finite_float",
     "fraction",
@@ -62,6 +64,17 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
             or (isinstance(default, (list, tuple)) and not default)
         )
         return text if no_default or "%(default)" in text else text + " (default: %(default)s)"
+
+
+THREADS_HELP = (
+    "torch CPU threads; 1 is the fastest on a shared or busy machine (2 threads on a "
+    "loaded 2-core machine ran SAC 7-10x slower than 1); raise it on an idle many-core one"
+)
+
+
+def add_threads_flag(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--threads`` (default 1) for every command that trains: one owner of the rule."""
+    p.add_argument("--threads", type=positive_int, default=1, help=THREADS_HELP)
 
 
 def _int(text: str, ok: Callable[[int], bool], what: str) -> int:

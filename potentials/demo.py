@@ -18,7 +18,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from confounded_envs.argparsing import DefaultsHelpFormatter, OneLineErrorParser, positive_int
+from confounded_envs.argparsing import (
+    DefaultsHelpFormatter,
+    OneLineErrorParser,
+    add_threads_flag,
+    positive_int,
+)
 from confounded_envs.errors import run_cli
 
 PROG = "python -m potentials.demo"
@@ -39,13 +44,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--sac-steps", type=positive_int, default=500, help="SAC steps on the shaped env"
     )
-    p.add_argument(
-        "--threads",
-        type=positive_int,
-        default=1,
-        help="torch CPU threads; 1 is fastest for these small networks, most of all on a "
-        "busy machine (more threads made it 7-10x slower)",
-    )
+    add_threads_flag(p)
     return p
 
 

@@ -30,7 +30,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from confounded_envs.argparsing import DefaultsHelpFormatter, OneLineErrorParser, positive_int
+from confounded_envs.argparsing import (
+    DefaultsHelpFormatter,
+    OneLineErrorParser,
+    add_threads_flag,
+)
 from confounded_envs.errors import UserError, run_cli
 from potentials.diskfull import disk_full_is_user_error
 from potentials.hyperparams import argtype, check_config
@@ -128,13 +132,7 @@ def build_parser(method_name: str = "causal") -> argparse.ArgumentParser:
         help="add the checkpoint to a registry file (no value: the user registry)",
     )
     p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
-    p.add_argument(
-        "--threads",
-        type=positive_int,
-        default=1,
-        help="torch CPU threads; 1 is the fastest on a shared or busy machine (2 threads on a "
-        "loaded 2-core machine ran 7-10x slower than 1); raise it on an idle many-core one",
-    )
+    add_threads_flag(p)
     p.add_argument("--download", action="store_true", help="try Minari's remote for missing data")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     _add_config_flags(p, method(method_name)[0])

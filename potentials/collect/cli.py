@@ -10,6 +10,7 @@ from pathlib import Path
 from confounded_envs.argparsing import (
     DefaultsHelpFormatter,
     OneLineErrorParser,
+    add_threads_flag,
     nonnegative_int,
     positive_int,
 )
@@ -60,13 +61,7 @@ def _add_sac_flags(p: argparse.ArgumentParser) -> None:
         default=10_000,
         help="SAC steps between checkpoints",
     )
-    g.add_argument(
-        "--threads",
-        type=positive_int,
-        default=1,
-        help="torch CPU threads; 1 is fastest for SAC's small networks (more ran 7-10x "
-        "slower on a busy 2-core machine)",
-    )
+    add_threads_flag(g)
     g.add_argument(
         "--learning-starts", type=nonnegative_int, help="SAC learning_starts (SB3's default 100)"
     )
