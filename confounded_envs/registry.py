@@ -100,7 +100,8 @@ def confounded_id(base_id: str, mask: tuple[int, ...] | list[int]) -> str:
     return f"Confounded{base_id}-mask{mask_to_suffix(mask)}"
 
 
-_CONFOUNDED_ID = re.compile(r"^Confounded(?P<base>.+)-mask(?P<suffix>[0-9_]+)$")
+# The suffix as mask_to_suffix writes it: indices joined by "_" (so "mask_" is no match).
+_CONFOUNDED_ID = re.compile(r"^Confounded(?P<base>.+)-mask(?P<suffix>[0-9]+(?:_[0-9]+)*)$")
 
 
 def parse_confounded_id(env_id: str) -> tuple[str, tuple[int, ...]] | None:

@@ -433,3 +433,15 @@ def test_missing_potential_is_one_line_with_the_fit_command(tmp_path, where):
     with pytest.raises(CheckpointNotFoundError) as e:
         gym.make(env_id, shaping="causal", **kwargs)
     assert "\n" not in str(e.value) and "python -m potentials.fit --env " + env_id in str(e.value)
+
+
+@pytest.mark.parametrize("env_id", ["ConfoundedHopper-v5-mask_", "ConfoundedHopper-v5-mask1_"])
+def test_an_id_with_a_malformed_mask_suffix_is_not_a_confounded_id(env_id, tmp_path):
+    """``parse_confounded_id`` answers None for it (its contract), so the benchmark
+    says "unknown env" instead of a ValueError traceback from the suffix parser."""
+    from confounded_envs.benchmark import plan_jobs
+    from confounded_envs.registry import parse_confounded_id
+
+    assert parse_confounded_id(env_id) is None
+    with pytest.raises(UserError, match=f"unknown env '{env_id}'"):
+        plan_jobs([env_id], ["none"], [0], out=tmp_path)
