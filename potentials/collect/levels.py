@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import gymnasium as gym
+
 from confounded_envs.errors import UserError
+from confounded_envs.wrappers.mask_observation import box_1d
 from potentials.minari_io import ADROIT_DATASETS
 
 __all__ = [
@@ -31,7 +34,14 @@ class CollectRefused(UserError):
 
 
 def check_collectable(base_id: str) -> None:
-    """Raise :class:`CollectRefused` for tasks SAC cannot learn from scratch here (Adroit)."""
+    """Refuse, before anything is written, a task this tool cannot collect.
+
+    Raises:
+        CollectRefused: the Adroit hands (SAC does not learn them from scratch here).
+        UserError: an ID Gymnasium cannot make, or a task without a flat (1-D Box)
+            observation or a continuous (Box) action space (SAC and the scripted
+            random policies need one; the masks need the other).
+    """
     if base_id in ADROIT_DATASETS:
         ids = ADROIT_DATASETS[base_id]
         raise CollectRefused(
@@ -41,6 +51,19 @@ def check_collectable(base_id: str) -> None:
             f"datasets instead: {', '.join(ids)}. Where Minari's remote is reachable:\n  "
             f"python -m potentials.collect --download {' '.join(ids)}"
         )
+    try:
+        env = gym.make(base_id)
+    except gym.error.Error as e:  # NameNotFound ("Did you mean ..."), a missing dependency
+        raise UserError(f"cannot make task {base_id!r}: {e}") from None
+    try:
+        box_1d(env.observation_space, base_id)
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise UserError(
+                f"{base_id} has action space {env.action_space}, but collect's SAC and "
+                "scripted random policies need a continuous (Box) action space."
+            )
+    finally:
+        env.close()
 
 
 def default_budgets(levels: Sequence[str], steps: int) -> list[int]:

@@ -54,6 +54,10 @@ def test_bad_flag_is_one_usage_line(flag, value, minari_tmp, tmp_path, capsys):
         (["--task", "Hopper-v5", "--tiny", "--levels", "tiny-fast"], "unknown tiny levels"),
         (["--task", "Hopper-v5", "--budgets", "400,200", "--levels", "a,b"], "increasing"),
         (["--task", "Hopper-v5", "--budgets", "100", "--levels", "a,b"], "2 levels"),
+        (["--task", "NoSuchTask-v0"], "cannot make task 'NoSuchTask-v0'"),
+        (["--task", "NoSuchTask-v0", "--tiny"], "cannot make task 'NoSuchTask-v0'"),
+        (["--task", "FrozenLake-v1", "--tiny"], "FrozenLake-v1 has observation space Discrete"),
+        (["--task", "MountainCar-v0"], "MountainCar-v0 has action space Discrete(3)"),
     ],
 )
 def test_user_mistake_is_one_error_line(args, message, minari_tmp, tmp_path, capsys):
