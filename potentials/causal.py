@@ -50,7 +50,7 @@ class CausalConfig:
     """
 
     gamma: float = 0.99
-    """discount of the value bound"""
+    """discount of the value bound, in [0, 1) (the value clip divides by 1 - gamma)"""
     model_epochs: int = 50
     """phase 1: epochs of the behaviour policy and state-difference model"""
     value_epochs: int = 200
@@ -94,7 +94,7 @@ class CausalConfig:
     """seed of every random draw"""
 
     RANGES: ClassVar[dict[str, str]] = {
-        "gamma": "unit",
+        "gamma": "fraction",  # < 1: the value clip is [min, max] reward / (1 - gamma)
         **dict.fromkeys(
             ["model_epochs", "value_epochs", "batch_size", "target_update_every", "hidden"],
             "positive_int",

@@ -31,6 +31,7 @@ def _cmd(out, *extra, method="causal", datasets=("confounded/hopper/x-v0",)):
         ("causal", "--batch-size", "0"),
         ("causal", "--threads", "0"),
         ("causal", "--gamma", "1.5"),
+        ("causal", "--gamma", "1"),  # the value clip divides by 1 - gamma
         ("causal", "--policy-lr", "0"),
         ("causal", "--value-lr", "nan"),
         ("causal", "--tau", "0"),
@@ -58,6 +59,7 @@ def test_bad_flag_is_one_usage_line_and_no_folder(method, flag, value, tmp_path,
         lambda: CausalConfig(model_epochs=0),
         lambda: CausalConfig(batch_size=-1),
         lambda: CausalConfig(gamma=float("nan")),
+        lambda: CausalConfig(gamma=1.0),  # ZeroDivisionError after phase 1, before
         lambda: CausalConfig(log_density_min=0.0, log_density_max=-1.0),
         lambda: CQLConfig(epochs=2.5),
         lambda: TREXConfig(n_pairs=0),
