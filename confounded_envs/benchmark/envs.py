@@ -18,6 +18,7 @@ from gymnasium.wrappers import FlattenObservation, FrameStackObservation
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs, also in worker processes)
 from confounded_envs.benchmark.config import SHAPING_METHODS, RunConfig, check_arm
+from confounded_envs.errors import UserError
 from confounded_envs.registry import package_registry, parse_confounded_id
 from confounded_envs.wrappers import PotentialShapedReward
 
@@ -55,7 +56,12 @@ class Float32Observation(gym.ObservationWrapper):
     def __init__(self, env: gym.Env):
         super().__init__(env)
         space = env.observation_space
-        assert isinstance(space, gym.spaces.Box), "MuJoCo tasks have Box observations"
+        if not isinstance(space, gym.spaces.Box):
+            name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+            raise UserError(
+                f"{name} has observation space {space}, but the benchmark's SAC needs a Box "
+                "(vector) observation; pick a task with one."
+            )
         self.observation_space = gym.spaces.Box(
             space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32
         )
@@ -105,8 +111,12 @@ def make_env(
 
 
 def make_train_env(cfg: RunConfig) -> gym.Env:
-    """The training env of a run (shaped for the PBRS methods)."""
-    return make_env(
+    """The training env of a run (shaped for the PBRS methods).
+
+    Raises:
+        UserError: the task's actions are not continuous (a Box): SAC cannot train it.
+    """
+    env = make_env(
         cfg.env_id,
         cfg.method,
         shaped=True,
@@ -117,6 +127,14 @@ def make_train_env(cfg: RunConfig) -> gym.Env:
         checkpoint_dir=cfg.checkpoint_dir,
         registry=cfg.registry,
     )
+    if not isinstance(env.action_space, gym.spaces.Box):
+        space = env.action_space
+        env.close()
+        raise UserError(
+            f"{cfg.env_id} has action space {space}, but the benchmark trains SAC, which "
+            "needs a continuous (Box) action space; pick a task with one."
+        )
+    return env
 
 
 def make_eval_env(

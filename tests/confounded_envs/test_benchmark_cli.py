@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -247,3 +248,18 @@ def test_every_flag_has_help_and_defaults_show_only_where_there_is_one(command):
         assert "(default" not in env_help  # required
     else:
         assert "(default: 0.95)" in flat and "(default: 10)" in flat
+
+
+@pytest.mark.parametrize(
+    ("env_id", "says"),
+    [
+        ("FrozenLake-v1", "FrozenLake-v1 has observation space Discrete(16)"),
+        ("MountainCar-v0", "MountainCar-v0 has action space Discrete(3)"),
+    ],
+)
+def test_a_task_sac_cannot_train_is_a_user_error_before_training(env_id, says, tmp_path):
+    """SAC needs Box observations and actions: one error naming the space, not an
+    AssertionError traceback from the env wrapper or from SB3 in every job."""
+    (job,) = plan_jobs([env_id], ["full"], [0], out=tmp_path, total_steps=10)
+    with pytest.raises(UserError, match=rf"{re.escape(says)}.*SAC"):
+        preflight([job])
