@@ -166,7 +166,7 @@ def remote_endpoint() -> tuple[str, int, str]:
 def _unreachable(dataset_id: str, why: str) -> DatasetUnreachableError:
     local = local_command(dataset_id)
     instead = (
-        f"Without network access make the data locally instead:\n  {local}\n"
+        f"Without network access make the data locally instead: {local} "
         if local
         else "It cannot be made locally (SAC does not learn the Adroit hands from scratch); "
         "copy the dataset directory from a machine with network access into "

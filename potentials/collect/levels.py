@@ -48,7 +48,7 @@ def check_collectable(base_id: str) -> None:
             f"potentials.collect does not make {base_id} data: SAC does not learn the "
             "Adroit hand tasks from scratch at these budgets (sparse success, 24-30 "
             "actuated joints), so the levels would all be failures. Use the D4RL Adroit "
-            f"datasets instead: {', '.join(ids)}. Where Minari's remote is reachable:\n  "
+            f"datasets instead: {', '.join(ids)}. Where Minari's remote is reachable: "
             f"python -m potentials.collect --download {' '.join(ids)}"
         )
     try:

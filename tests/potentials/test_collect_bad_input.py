@@ -220,3 +220,15 @@ def test_missing_dataset_is_one_line_with_the_collect_command(minari_tmp):
     assert "\n" not in msg and str(minari_tmp) in msg
     assert "python -m potentials.collect --task Hopper-v5 --levels " in msg
     assert isinstance(e.value, UserError)
+
+
+def test_refusals_with_a_command_in_them_are_still_one_line(minari_tmp, capsys):
+    """The Adroit refusal and an unreachable remote name a command; it goes on the
+    error line itself (a CLI error is one ``error:`` line)."""
+    from potentials.minari_io import _unreachable
+
+    assert collect.main(["--task", "AdroitHandDoor-v1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "python -m potentials.collect --download D4RL/door/" in err[0]
+    for ds_id in ("mujoco/hopper/expert-v0", "D4RL/door/human-v2"):
+        assert "\n" not in str(_unreachable(ds_id, "connection refused"))
