@@ -67,6 +67,21 @@ def _net_arch(text: str) -> list[int]:
     return sizes
 
 
+def _device(text: str) -> str:
+    """A torch device string, checked by torch now rather than by SB3 in every job."""
+    if text == "auto":
+        return text
+    import torch
+
+    try:
+        torch.device(text)
+    except (RuntimeError, ValueError):
+        raise UserError(
+            f"{text!r} is not a torch device; use 'auto', 'cpu', 'cuda' or 'cuda:1'"
+        ) from None
+    return text
+
+
 def _steps(value: str) -> tuple[int, ...]:
     """``"30000,50000"`` -> ``(30000, 50000)``, for argparse."""
     try:
@@ -182,7 +197,10 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         help="hidden layer widths of actor and critic, comma-separated",
     )
     s.add_argument(
-        "--device", default=_D.device, help="torch device ('auto', 'cpu', 'cuda', 'cuda:1')"
+        "--device",
+        type=_type(_device),
+        default=_D.device,
+        help="torch device ('auto', 'cpu', 'cuda', 'cuda:1')",
     )
 
 

@@ -94,6 +94,7 @@ def test_bad_input_is_one_error_line_and_exit_2(argv, capsys, no_training, tmp_p
         (_run(env="NoSuchEnv-v0"), "unknown env 'NoSuchEnv-v0'; registered confounded IDs: Conf"),
         (_run(env="Hopper-v5"), "not a confounded env ID: method 'none' trains on a masked"),
         (_run("--shaping", "nonsense"), "unknown method 'nonsense'; choose from none, causal"),
+        (_run("--device", "tpu"), "argument --device: 'tpu' is not a torch device"),
         (["summarize", "NO_SUCH_DIR"], "NO_SUCH_DIR: no such results directory"),
         (["summarize", ".", "--confidence", "2"], "must be a number in (0, 1), got '2'"),
     ],
