@@ -99,6 +99,7 @@ def ref_scores_from_minari(spec: str) -> dict[str, tuple[float, float]]:
 
     Raises:
         ImportError: minari is not installed (use ``--ref-scores FILE.json`` instead).
+        UserError: no local dataset of that ID.
     """
     key, _, dataset_id = spec.rpartition("=")
     try:
@@ -108,7 +109,14 @@ def ref_scores_from_minari(spec: str) -> dict[str, tuple[float, float]]:
             "--ref-minari needs minari: pip install 'minari[hdf5]', or give the "
             "scores as --ref-scores FILE.json"
         ) from e
-    ds = minari.load_dataset(dataset_id)
+    try:
+        ds = minari.load_dataset(dataset_id)
+    except FileNotFoundError:
+        raise UserError(
+            f"--ref-minari {spec}: no local Minari dataset {dataset_id!r} (looked in "
+            "$MINARI_DATASETS_PATH, default ~/.minari/datasets); make or download it with "
+            "python -m potentials.collect, or give the scores as --ref-scores FILE.json"
+        ) from None
     meta = ds.storage.metadata
     if not key:
         recorded_on = getattr(getattr(ds, "env_spec", None), "id", None)

@@ -97,6 +97,7 @@ def test_bad_input_is_one_error_line_and_exit_2(argv, capsys, no_training, tmp_p
         (_run("--device", "tpu"), "argument --device: 'tpu' is not a torch device"),
         (["summarize", "NO_SUCH_DIR"], "NO_SUCH_DIR: no such results directory"),
         (["summarize", ".", "--confidence", "2"], "must be a number in (0, 1), got '2'"),
+        (["summarize", ".", "--ref-minari", "no/such-v0"], "--ref-minari no/such-v0: no local"),
     ],
 )
 def test_the_error_line_says_what_to_fix(argv, says, capsys, no_training, tmp_path, monkeypatch):
