@@ -430,8 +430,12 @@ def test_missing_potential_is_one_line_with_the_fit_command(tmp_path, where):
     else:
         env_id = confounded_envs.register_confounded("Hopper-v5", mask=[4])  # none packaged
         kwargs = {}
-    with pytest.raises(CheckpointNotFoundError) as e:
-        gym.make(env_id, shaping="causal", **kwargs)
+    try:
+        with pytest.raises(CheckpointNotFoundError) as e:
+            gym.make(env_id, shaping="causal", **kwargs)
+    finally:
+        if env_id != ID:  # gym.registry is global: later tests expect mask4 unregistered
+            gym.registry.pop(env_id, None)
     assert "\n" not in str(e.value) and "python -m potentials.fit --env " + env_id in str(e.value)
 
 
