@@ -106,10 +106,39 @@ def _check_vector(data: dict[str, Any], key: str, source: str, positive: bool) -
     bad = [i for i, x in enumerate(v) if not math.isfinite(x) or (positive and x <= 0)]
     if bad:
         need = "finite and > 0" if positive else "finite"
+        why = (
+            "a constant dim in the training data: re-fit with a floor on the std"
+            if positive
+            else "NaN or inf in the training data: clean the data and re-fit"
+        )
         raise CheckpointError(
             f"{source}: field {key} must be {need}, but entries {bad[:10]} are "
-            f"{[v[i] for i in bad[:10]]}; they would make every potential NaN or inf "
-            "(a constant dim in the training data: re-fit with a floor on the std)."
+            f"{[v[i] for i in bad[:10]]}; they would make every potential NaN or inf ({why})."
+        )
+
+
+def _check_mask(data: dict[str, Any], source: str) -> None:
+    """The mask, the two sizes and the env ID must tell one story: a potential fitted on
+    other hidden dims would load for an env of the same size and shape wrongly."""
+    from confounded_envs.registry import parse_confounded_id  # registry imports this module
+
+    mask, obs_dim, base_dim = data["mask"], data["obs_dim"], data["base_obs_dim"]
+    if len(set(mask)) != len(mask) or any(not 0 <= d < base_dim for d in mask):
+        raise CheckpointError(
+            f"{source}: field mask {mask} must list distinct dims in [0, base_obs_dim="
+            f"{base_dim}); the metadata is inconsistent (re-fit or repair the file)."
+        )
+    if obs_dim + len(mask) != base_dim:
+        raise CheckpointError(
+            f"{source}: obs_dim {obs_dim} + {len(mask)} hidden dims != base_obs_dim "
+            f"{base_dim}; the metadata is inconsistent (re-fit or repair the file)."
+        )
+    parsed = parse_confounded_id(data["env_id"])
+    if parsed is not None and parsed != (data["base_id"], tuple(sorted(mask))):
+        raise CheckpointError(
+            f"{source}: env_id {data['env_id']} means base task {parsed[0]} with mask "
+            f"{list(parsed[1])}, but the metadata says base_id {data['base_id']} and mask "
+            f"{mask}; the metadata is inconsistent (re-fit or repair the file)."
         )
 
 
@@ -153,6 +182,7 @@ def validate_metadata(data: Any, source: str) -> None:
             )
     if not isinstance(data["mask"], list) or not all(_is_int(d) for d in data["mask"]):
         raise CheckpointError(f"{source}: field mask must be a list of integers.")
+    _check_mask(data, source)
     net = data["network"]
     if not isinstance(net, dict) or not isinstance(net.get("heads"), list) or not net["heads"]:
         raise CheckpointError(

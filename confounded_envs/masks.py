@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from confounded_envs.errors import UserError
+
 __all__ = ["Mask", "validate_mask", "mask_from_suffix", "mask_to_suffix"]
 
 
@@ -23,26 +25,26 @@ def validate_mask(mask: Iterable[int], obs_dim: int) -> tuple[int, ...]:
     """Check ``mask`` against an observation of ``obs_dim`` dims and return it sorted.
 
     Raises:
-        ValueError: on an empty mask, a non-integer, an index outside
+        UserError: (a ValueError) on an empty mask, a non-integer, an index outside
             ``[0, obs_dim - 1]``, a duplicate, or a mask that hides every dim.
     """
     dims = list(mask)
     if not dims:
-        raise ValueError("mask is empty: name at least one observation dim to hide.")
+        raise UserError("mask is empty: name at least one observation dim to hide.")
     for d in dims:
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)):
-            raise ValueError(f"mask entries must be integers, got {d!r} in {dims}.")
+            raise UserError(f"mask entries must be integers, got {d!r} in {dims}.")
     bad = [int(d) for d in dims if not 0 <= d < obs_dim]
     if bad:
-        raise ValueError(
+        raise UserError(
             f"mask {dims} has indices {bad} outside the valid range 0..{obs_dim - 1} "
             f"(the base observation has {obs_dim} dims)."
         )
     if len(set(dims)) != len(dims):
         dup = sorted({int(d) for d in dims if dims.count(d) > 1})
-        raise ValueError(f"mask {dims} repeats indices {dup}; each dim may be hidden once.")
+        raise UserError(f"mask {dims} repeats indices {dup}; each dim may be hidden once.")
     if len(dims) >= obs_dim:
-        raise ValueError(
+        raise UserError(
             f"mask {dims} hides all {obs_dim} observation dims; leave at least one of "
             f"0..{obs_dim - 1} visible."
         )
@@ -54,7 +56,7 @@ def mask_from_suffix(suffix: str) -> tuple[int, ...]:
     try:
         return tuple(int(p) for p in suffix.split("_"))
     except ValueError:
-        raise ValueError(
+        raise UserError(
             f"bad mask suffix {suffix!r}: expected 0-based indices joined by '_', e.g. '5_6'."
         ) from None
 

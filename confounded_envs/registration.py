@@ -173,6 +173,16 @@ def _check_args(beta: float | None, gamma_pbrs: float) -> None:
     check_pbrs_args(0.0 if beta is None else beta, gamma_pbrs)
 
 
+def _check_steps(max_episode_steps: int | None) -> None:
+    """None (the task's limit) or a positive integer: 0 would silently mean the default."""
+    steps = max_episode_steps
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+        raise UserError(
+            f"max_episode_steps must be a positive integer or None (the task's limit), "
+            f"got {steps!r}."
+        )
+
+
 def make_confounded(
     base_id: str,
     mask: Iterable[int],
@@ -236,6 +246,7 @@ def make_confounded_vector(
     Gymnasium's (the shaping follows whichever is chosen).
     """
     _check_args(beta, gamma_pbrs)
+    _check_steps(max_episode_steps)
     vec_cls, mode = _vector_options(num_envs, vectorization, autoreset_mode)
     mask = tuple(mask)
     fns = [_SubEnvFactory(base_id, mask, base_kwargs, max_episode_steps) for _ in range(num_envs)]
@@ -314,9 +325,10 @@ def register_confounded(
     masked fails here, not at ``gym.make``.
 
     Raises:
-        UserError: the base task's observation space is not a 1-D Box.
-        ValueError: the mask is out of range, repeats a dim, or hides everything.
+        UserError: the base task's observation space is not a 1-D Box; the mask is out
+            of range, repeats a dim, or hides everything; ``max_episode_steps`` < 1.
     """
+    _check_steps(max_episode_steps)
     mask = list(mask)
     task = _task(base_id)
     steps: int | None

@@ -58,8 +58,8 @@ def _methods(text: str) -> list[str]:
 
 
 def _net_arch(text: str) -> list[int]:
-    try:
-        sizes = [int(v) for v in parse_list(text)]
+    try:  # not parse_list: it drops empty items, and "64,,64" is more likely a typo
+        sizes = [int(v) for v in text.split(",")]
     except ValueError:
         sizes = []
     if not sizes or min(sizes) <= 0:

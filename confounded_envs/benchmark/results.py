@@ -65,7 +65,18 @@ def run_dir(out: str | Path, env: str, method: str, seed: int) -> Path:
 def read_done(directory: str | Path) -> dict[str, Any] | None:
     """The done marker of a run directory, or ``None`` when the run has not finished."""
     p = Path(directory) / DONE_FILE
-    return json.loads(p.read_text()) if p.is_file() else None
+    if not p.is_file():
+        return None
+    try:
+        done = json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        done = e
+    if not isinstance(done, dict) or not isinstance(done.get("timesteps"), int):
+        raise UserError(
+            f"{p} is damaged (want a JSON object with an integer 'timesteps'); delete it and "
+            "rerun the same command: the run resumes from its last snapshot"
+        )
+    return done
 
 
 def _write_atomic(path: Path, text: str, sync: bool = False) -> None:

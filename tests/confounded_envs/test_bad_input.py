@@ -115,7 +115,7 @@ def _edit_json(weights: Path, **fields) -> Path:
     [
         ("obs_std", [0.0] * 10, r"obs_std must be finite and > 0, but entries \[0, 1"),
         ("obs_std", [1.0] * 9 + [math.nan], r"obs_std must be finite and > 0, but entries \[9\]"),
-        ("obs_mean", [math.inf] + [0.0] * 9, r"obs_mean must be finite, but entries \[0\]"),
+        ("obs_mean", [math.inf] + [0.0] * 9, r"obs_mean must be finite, .* \(NaN or inf in the"),
         ("reward_normalisation", {"mean": 0.0, "std": 0.0}, r"reward_normalisation\.std is 0"),
         ("reward_normalisation", {"mean": math.nan, "std": 1.0}, r"reward_normalisation\.mean"),
     ],
@@ -307,6 +307,12 @@ def test_checkpoint_json_syntax_error_names_the_file(tmp_path):
         ({"network": {"heads": []}}, r"field network must be an object with a non-empty 'heads'"),
         ({"gamma": 1.5}, r"field gamma must be in \[0, 1\]"),
         ({"method": None}, r"field method must be a string"),
+        # a potential fitted on other hidden dims than its env ID says: same sizes, wrong dims
+        ({"mask": [3]}, r"env_id ConfoundedHopper-v5-mask2 means .* mask \[2\], but .* mask \[3\]"),
+        ({"base_id": "Walker2d-v5"}, r"means base task Hopper-v5 .* base_id Walker2d-v5"),
+        ({"base_obs_dim": 12}, r"obs_dim 10 \+ 1 hidden dims != base_obs_dim 12"),
+        ({"mask": [2, 2]}, r"mask \[2, 2\] must list distinct dims"),
+        ({"mask": [11]}, r"mask \[11\] must list distinct dims in \[0, base_obs_dim=11\)"),
     ],
 )
 def test_checkpoint_metadata_structure_names_the_field(tmp_path, fields, match):
@@ -359,6 +365,7 @@ def test_nan_weights_and_missing_tensors_name_the_file(tmp_path):
         ({"num_envs": 2, "vectorization": "threads"}, r"vectorization must be one of \['sync'"),
         ({"num_envs": 0}, "num_envs must be an integer >= 1, got 0"),
         ({"num_envs": 2, "autoreset_mode": "later"}, "autoreset_mode must be one of"),
+        ({"num_envs": 2, "max_episode_steps": 0}, "max_episode_steps must be a positive"),
     ],
 )
 def test_vector_entry_point_arguments(kwargs, match):
@@ -449,3 +456,9 @@ def test_an_id_with_a_malformed_mask_suffix_is_not_a_confounded_id(env_id, tmp_p
     assert parse_confounded_id(env_id) is None
     with pytest.raises(UserError, match=f"unknown env '{env_id}'"):
         plan_jobs([env_id], ["none"], [0], out=tmp_path)
+
+
+def test_register_confounded_refuses_a_zero_step_limit():
+    """0 used to fall back to the task's limit without a word."""
+    with pytest.raises(UserError, match="max_episode_steps must be a positive integer or None"):
+        confounded_envs.register_confounded("Hopper-v5", mask=[2], max_episode_steps=0)

@@ -66,6 +66,7 @@ def _run(*extra: str, env: str = ENV) -> list[str]:
         _run("--learning-starts", "-1"),
         _run("--policy-lr", "0"),
         _run("--net-arch", "256,abc"),
+        _run("--net-arch", "64,,64"),
         ["summarize", "NO_SUCH_DIR", "--no-plots"],
         ["summarize", ".", "--window", "0"],
         ["summarize", ".", "--confidence", "2"],

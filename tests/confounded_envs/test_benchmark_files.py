@@ -7,7 +7,7 @@ import types
 import pytest
 
 from confounded_envs.benchmark import ResultWriter, results, runner
-from confounded_envs.benchmark.results import read_result_csv
+from confounded_envs.benchmark.results import read_done, read_result_csv
 from confounded_envs.benchmark.summarize import SummaryOptions, load_evals, summarize
 from confounded_envs.errors import UserError
 
@@ -153,3 +153,12 @@ def test_snapshot_fsyncs_the_rows_before_it(tmp_path, monkeypatch):
     cb._snapshot_due_now = True
     cb._flush()
     assert order == ["sync", "snapshot"] and len(synced) == 2  # eval.csv and train.csv
+
+
+@pytest.mark.parametrize("text", ['{"timesteps": 10', "[]", '{"steps": 10}', '{"timesteps": "10"}'])
+def test_a_damaged_done_marker_is_one_error_naming_the_file(tmp_path, text):
+    (tmp_path / "done.json").write_text(text)
+    with pytest.raises(UserError, match=r"done\.json is damaged .* delete it and rerun"):
+        read_done(tmp_path)
+    (tmp_path / "done.json").write_text('{"timesteps": 10, "wall_s": 3.0}')
+    assert read_done(tmp_path) == {"timesteps": 10, "wall_s": 3.0}
