@@ -1,9 +1,14 @@
 """A full disk as one clear error: which file, that the disk is full, and what to do.
 
 Without this a full disk shows as ``RuntimeError: [enforce fail at
-inline_container.cc:672]`` (torch.save), a ``SafetensorError`` mentioning
-``StorageFull`` (safetensors) or ``OSError: [Errno 28]`` (json, csv, numpy, SB3),
-and leaves a half-written ``.tmp`` file behind.
+inline_container.cc:672] . unexpected pos 576 vs 534`` or ``... PytorchStreamWriter
+failed writing file data/0: file write failed`` (torch.save), a ``SafetensorError``
+``... I/O error: No space left on device (os error 28)`` (safetensors; older versions
+say ``StorageFull``) or ``OSError: [Errno 28]`` (json, csv, numpy, SB3), and leaves a
+half-written ``.tmp`` file behind.
+
+Only these messages count: torch's zip writer raises other errors too (a bad name, a
+bug), and those must keep their traceback rather than read as "disk full".
 
 Example:
     >>> with disk_full_is_user_error(path, cleanup=[tmp]):  # doctest: +SKIP
@@ -13,6 +18,7 @@ Example:
 from __future__ import annotations
 
 import errno
+import re
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -22,11 +28,13 @@ from confounded_envs.errors import UserError
 __all__ = ["DiskFullError", "is_disk_full", "disk_full_is_user_error"]
 
 # How each writer words ENOSPC when it does not raise an OSError with errno 28.
-_MARKERS = (
+_MARKERS: tuple[str | re.Pattern[str], ...] = (
     "No space left on device",
     "StorageFull",  # safetensors (Rust io::ErrorKind)
-    "inline_container",  # torch.save's zip writer
-    "file write failed",  # torch.save's zip writer, other versions
+    # torch.save's zip writer (caffe2/serialize/inline_container.cc): the first short
+    # write is miniz's MZ_ZIP_FILE_WRITE_FAILED, the next one a position mismatch.
+    "file write failed",
+    re.compile(r"unexpected pos \d+ vs \d+"),
     "Disk quota exceeded",
 )
 
@@ -39,7 +47,8 @@ def is_disk_full(error: BaseException) -> bool:
     """Whether ``error`` is a writer's way of saying the disk is full."""
     if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
         return True
-    return any(m in str(error) for m in _MARKERS)
+    text = str(error)
+    return any(m in text if isinstance(m, str) else m.search(text) for m in _MARKERS)
 
 
 @contextmanager

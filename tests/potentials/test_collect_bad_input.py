@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import errno
+import io
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from confounded_envs.errors import UserError
 from potentials import collect
@@ -96,6 +98,8 @@ def test_refusals_are_user_errors():
         RuntimeError("PytorchStreamWriter failed writing file data/0: file write failed"),
         OSError(errno.ENOSPC, "No space left on device"),
         Exception("Error while serializing: IoError(Os { code: 28, kind: StorageFull, ...})"),
+        # safetensors 0.8 on a full tmpfs (torch and numpy save_file alike)
+        Exception("Error while serializing: I/O error: No space left on device (os error 28)"),
     ],
 )
 def test_disk_full_is_recognised(error, tmp_path):
@@ -108,8 +112,48 @@ def test_disk_full_is_recognised(error, tmp_path):
     assert not tmp.exists() and isinstance(e.value, UserError)
 
 
+class _FullDisk(io.RawIOBase):
+    """A file whose disk fills after ``capacity`` bytes, as a real full disk does."""
+
+    def __init__(self, capacity: int):
+        self.left = capacity
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b) -> int:
+        if len(b) > self.left:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.left -= len(b)
+        return len(b)
+
+
+@pytest.mark.parametrize("capacity", [0, 100, 5000])
+def test_torch_save_on_a_full_disk_is_recognised(capacity):
+    # Whatever this torch version raises (OSError, "unexpected pos", "file write failed").
+    with pytest.raises(Exception) as e:
+        torch.save(torch.zeros(100_000), _FullDisk(capacity))
+    assert is_disk_full(e.value), repr(e.value)
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        OSError(errno.EACCES, "Permission denied"),
+        # torch's zip writer failing for a reason other than a short write: a bug, not a
+        # full disk, so it keeps its traceback
+        RuntimeError("[enforce fail at inline_container.cc:603] . Writer is already finalized"),
+        RuntimeError(
+            "PytorchStreamReader failed reading zip archive: failed finding central directory"
+        ),
+        RuntimeError("false INTERNAL ASSERT FAILED at inline_container.cc:792, please report"),
+    ],
+)
+def test_other_errors_are_not_disk_full(error):
+    assert not is_disk_full(error)
+
+
 def test_other_errors_pass_through(tmp_path):
-    assert not is_disk_full(OSError(errno.EACCES, "Permission denied"))
     with pytest.raises(PermissionError):
         with disk_full_is_user_error(tmp_path / "x"):
             raise PermissionError(errno.EACCES, "Permission denied")
