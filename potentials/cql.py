@@ -42,7 +42,8 @@ class CQLConfig:
     """CQL hyperparameters; defaults follow CleanRL's SAC and the paper (batch 1028)."""
 
     gamma: float = 0.99
-    """discount of the Q-function"""
+    """discount of the Q-function, in [0, 1): at 1 the TD backup is no contraction and Q
+    grows without bound on episodes that end by truncation (time limits)"""
     epochs: int = 350
     """passes over the data; 350 at batch 1028 is the paper's ~1M gradient steps on 3M
     transitions (on 300k transitions it is ~100k steps: raise it for the full budget)"""
@@ -81,7 +82,7 @@ class CQLConfig:
     """seed of every random draw"""
 
     RANGES: ClassVar[dict[str, str]] = {
-        "gamma": "unit",
+        "gamma": "fraction",  # < 1: the backup y + gamma Q' diverges on truncated episodes
         **dict.fromkeys(
             ["epochs", "batch_size", "hidden", "layers", "n_action_samples", "potential_samples"],
             "positive_int",

@@ -37,6 +37,7 @@ def _cmd(out, *extra, method="causal", datasets=("confounded/hopper/x-v0",)):
         ("causal", "--tau", "0"),
         ("causal", "--val-fraction", "1"),
         ("cql", "--epochs", "0"),
+        ("cql", "--gamma", "1"),  # no fixed point of the TD backup on truncated episodes
         ("cql", "--critic-lr", "-0.001"),
         ("cql", "--target-entropy", "inf"),
         ("trex", "--batch-pairs", "0"),
@@ -62,6 +63,7 @@ def test_bad_flag_is_one_usage_line_and_no_folder(method, flag, value, tmp_path,
         lambda: CausalConfig(gamma=1.0),  # ZeroDivisionError after phase 1, before
         lambda: CausalConfig(log_density_min=0.0, log_density_max=-1.0),
         lambda: CQLConfig(epochs=2.5),
+        lambda: CQLConfig(gamma=1.0),
         lambda: TREXConfig(n_pairs=0),
     ],
 )
