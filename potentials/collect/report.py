@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from confounded_envs.errors import UserError
+from potentials.diskfull import disk_full_is_user_error
 from potentials.minari_io import NAMESPACE, datasets_root, fetch_dataset
 
 __all__ = ["DOC_BEGIN", "DOC_END", "report", "update_doc"]
@@ -53,9 +55,24 @@ def report(prefix: str = f"{NAMESPACE}/") -> str:
 
 
 def update_doc(path: str | Path, prefix: str = f"{NAMESPACE}/") -> str:
-    """Replace the generated table between the markers of ``path`` (appended if absent)."""
+    """Replace the generated table between the markers of ``path`` (appended if absent).
+
+    ``path`` is created when its folder exists. Raises :class:`UserError` naming ``path``
+    when it cannot be read or written (checked before the table is built).
+    """
     p = Path(path)
-    text = p.read_text() if p.is_file() else ""
+    if p.is_dir():
+        raise UserError(
+            f"doc file {p} is a folder; give a markdown file such as {p / 'datasets.md'}"
+        )
+    if not p.parent.is_dir():
+        raise UserError(
+            f"doc file {p}: its folder {p.parent} does not exist; create it or fix the path"
+        )
+    try:
+        text = p.read_text() if p.exists() else ""
+    except (OSError, UnicodeDecodeError) as e:
+        raise UserError(f"doc file {p}: cannot read it ({e})") from None
     stamp = (
         f"_Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} from "
         f"`{datasets_root()}`._"
@@ -66,5 +83,9 @@ def update_doc(path: str | Path, prefix: str = f"{NAMESPACE}/") -> str:
         text = head + block + rest.split(DOC_END, 1)[1]
     else:
         text = text.rstrip("\n") + ("\n\n" if text else "") + block + "\n"
-    p.write_text(text)
+    try:
+        with disk_full_is_user_error(p):
+            p.write_text(text)
+    except OSError as e:
+        raise UserError(f"doc file {p}: cannot write it ({e})") from None
     return block

@@ -276,3 +276,12 @@ def test_refusals_with_a_command_in_them_are_still_one_line(minari_tmp, capsys):
     assert len(err) == 1 and "python -m potentials.collect --download D4RL/door/" in err[0]
     for ds_id in ("mujoco/hopper/expert-v0", "D4RL/door/human-v2"):
         assert "\n" not in str(_unreachable(ds_id, "connection refused"))
+
+
+@pytest.mark.parametrize("where", ["missing_folder", "folder"])
+def test_report_doc_that_cannot_be_written_is_one_line(where, minari_tmp, tmp_path, capsys):
+    doc = tmp_path / "nonexistent" / "x.md" if where == "missing_folder" else tmp_path
+    assert collect.main(["--report", "--doc", str(doc)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"{PROG}: error: doc file {doc}"), err
+    assert not doc.parent.exists() if where == "missing_folder" else doc.is_dir()
