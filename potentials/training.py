@@ -19,7 +19,8 @@ import csv
 import dataclasses
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,11 +31,34 @@ from torch import nn
 from confounded_envs.errors import UserError
 from potentials.diskfull import disk_full_is_user_error
 
-__all__ = ["FitOutput", "Phase", "Trainer", "resolve_device", "ConfigMismatch", "minibatches"]
+__all__ = [
+    "FitOutput",
+    "Phase",
+    "Trainer",
+    "resolve_device",
+    "ConfigMismatch",
+    "minibatches",
+    "torch_threads",
+]
 
 
 class ConfigMismatch(UserError):
     """The run directory holds a fit made with another configuration."""
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block with ``torch.set_num_threads(n)``, then restore the caller's count.
+
+    For library functions: a CLI ``main`` may set the count for its whole process, a
+    function called from the user's code must not change it behind their back.
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def resolve_device(device: str = "auto") -> torch.device:

@@ -119,7 +119,7 @@ def collect_sac(
     Raises:
         UserError: a setting out of range, or a work dir made with other settings.
     """
-    import torch
+    from potentials.training import torch_threads
 
     _positive(threads=threads)
     run = _validate(
@@ -136,7 +136,13 @@ def collect_sac(
         max_episode_steps=max_episode_steps,
         ref_episodes=ref_episodes,
     )
-    torch.set_num_threads(threads)
+    with torch_threads(threads):
+        return _collect(run, base_id, overwrite, stop_after_steps, progress)
+
+
+def _collect(
+    run: SacRun, base_id: str, overwrite: bool, stop_after_steps: int | None, progress: bool
+) -> dict[str, Any]:
     state = load_state(run)
     run.work.mkdir(parents=True, exist_ok=True)
     trained = train_to_budgets(run, state, progress, stop_after_steps)

@@ -7,6 +7,7 @@ import errno
 import io
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -285,3 +286,39 @@ def test_report_doc_that_cannot_be_written_is_one_line(where, minari_tmp, tmp_pa
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"{PROG}: error: doc file {doc}"), err
     assert not doc.parent.exists() if where == "missing_folder" else doc.is_dir()
+
+
+@pytest.mark.parametrize("outcome", ["returns", "raises"])
+def test_collect_sac_restores_the_callers_thread_count(outcome, tmp_path, monkeypatch):
+    from potentials.collect import sac
+
+    seen = []
+
+    def load_state(run):
+        seen.append(torch.get_num_threads())
+        if outcome == "raises":
+            raise RuntimeError("boom")
+
+    def stopped(*a, **k):  # as --stop-after-steps: no recording, no datasets
+        return SimpleNamespace(stopped=True, resumed_from=None, timesteps=0)
+
+    monkeypatch.setattr(sac, "load_state", load_state)
+    monkeypatch.setattr(sac, "train_to_budgets", stopped)
+    torch.set_num_threads(2)  # the autouse fixture restores the count afterwards
+    kw = {"out_dir": tmp_path / "work", "threads": 1, "steps": 100, "steps_per_level": 10}
+    if outcome == "raises":
+        with pytest.raises(RuntimeError, match="boom"):
+            collect.collect_sac("Hopper-v5", **kw)
+    else:
+        assert collect.collect_sac("Hopper-v5", **kw)["datasets"] == []
+    assert seen == [1] and torch.get_num_threads() == 2
+
+
+def test_torch_threads_restores_on_error():
+    from potentials.training import torch_threads
+
+    torch.set_num_threads(2)
+    with pytest.raises(KeyError), torch_threads(1):
+        assert torch.get_num_threads() == 1
+        raise KeyError
+    assert torch.get_num_threads() == 2
