@@ -6,7 +6,8 @@
 3. load it through ``gym.make(..., shaping=<checkpoint>)`` and run a short
    SB3 SAC ``learn`` on the shaped, confounded env, logging the true return.
 
-No server, no download. Pass ``--out DIR`` to keep the files. It prints its wall
+No server, no download. Without ``--out DIR`` the files go to a temporary
+folder that is removed at the end; pass it to keep them. It prints its wall
 time at the end: about 25 s on one core (most of it imports and the fit).
 """
 
@@ -39,7 +40,9 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument(
-        "--out", type=Path, help="keep the datasets and checkpoint here (default: a temp dir)"
+        "--out",
+        type=Path,
+        help="keep the datasets and checkpoint here (default: a temp dir, removed at the end)",
     )
     p.add_argument(
         "--sac-steps", type=positive_int, default=500, help="SAC steps on the shaped env"
@@ -105,12 +108,32 @@ def _run(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    out = args.out or Path(tempfile.mkdtemp(prefix="confounded-demo-"))
-    os.environ["MINARI_DATASETS_PATH"] = str(out / "minari")
-    weights = _fit(out)
-    _sac(weights, args.sac_steps)
-    print(f"done in {time.perf_counter() - t0:.0f} s; files in {out}")
+    if args.out is not None:
+        _demo(args.out, args.sac_steps)
+        print(f"done in {time.perf_counter() - t0:.0f} s; files in {args.out}")
+        return 0
+    # About 6 MB of datasets and checkpoint: gone at the end, also after an error.
+    with tempfile.TemporaryDirectory(prefix="confounded-demo-") as tmp:
+        _demo(Path(tmp), args.sac_steps)
+    print(
+        f"done in {time.perf_counter() - t0:.0f} s; temp files removed "
+        "(pass --out DIR to keep them)"
+    )
     return 0
+
+
+def _demo(out: Path, sac_steps: int) -> None:
+    """Steps 1-3 with the Minari datasets under ``out`` (the caller's setting restored)."""
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(out / "minari")
+    try:
+        weights = _fit(out)
+        _sac(weights, sac_steps)
+    finally:
+        if before is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = before
 
 
 def main(argv: list[str] | None = None) -> int:
