@@ -85,16 +85,19 @@ def _evaluate(env, model, steps: int = 1000) -> tuple[list[float], list[float]]:
     return returns, shaped
 
 
-def _sac(weights: Path, sac_steps: int) -> None:
+def _sac(weights: Path, sac_steps: int, out: Path) -> None:
     import gymnasium as gym
     import numpy as np
     from stable_baselines3 import SAC
+    from stable_baselines3.common.logger import configure
 
     import confounded_envs  # noqa: F401  (registers the confounded IDs)
 
     print(f"[3/3] SAC on gym.make({ENV_ID!r}, shaping={weights.name!r})")
     env = gym.make(ENV_ID, shaping=str(weights))
     model = SAC("MlpPolicy", env, learning_starts=100, batch_size=64, seed=0, verbose=0)
+    # SB3's default logger makes a folder /tmp/SB3-<time> on every learn: keep it in out.
+    model.set_logger(configure(str(out / "sb3-log"), []))
     model.learn(sac_steps)
     returns, shaped = _evaluate(env, model)
     print(
@@ -128,7 +131,7 @@ def _demo(out: Path, sac_steps: int) -> None:
     os.environ["MINARI_DATASETS_PATH"] = str(out / "minari")
     try:
         weights = _fit(out)
-        _sac(weights, sac_steps)
+        _sac(weights, sac_steps, out)
     finally:
         if before is None:
             os.environ.pop("MINARI_DATASETS_PATH", None)

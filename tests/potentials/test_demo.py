@@ -15,7 +15,11 @@ from potentials import demo
 def test_demo_runs_the_whole_path_on_one_thread(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "unused"))  # restored after
     torch.set_num_threads(2)  # the autouse fixture restores the count afterwards
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
     assert demo.main(["--out", str(tmp_path), "--sac-steps", "150"]) == 0
+    assert list(tmp.glob("SB3-*")) == []  # SB3's default logger folder is in --out
     out = capsys.readouterr().out
     assert "[3/3] SAC" in out and "eval episodes: true return" in out and "done in" in out
     assert (tmp_path / "checkpoints" / demo.ENV_ID / "causal.safetensors").is_file()
@@ -39,7 +43,7 @@ def _fake_steps(monkeypatch, fail: bool = False):
         weights.write_bytes(b"x" * 1000)
         return weights
 
-    def sac(weights, steps):
+    def sac(weights, steps, out):
         if fail:
             raise UserError("SAC failed")
 
