@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import errno
+import io
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 from confounded_envs.errors import UserError
 from potentials import collect
@@ -96,6 +99,8 @@ def test_refusals_are_user_errors():
         RuntimeError("PytorchStreamWriter failed writing file data/0: file write failed"),
         OSError(errno.ENOSPC, "No space left on device"),
         Exception("Error while serializing: IoError(Os { code: 28, kind: StorageFull, ...})"),
+        # safetensors 0.8 on a full tmpfs (torch and numpy save_file alike)
+        Exception("Error while serializing: I/O error: No space left on device (os error 28)"),
     ],
 )
 def test_disk_full_is_recognised(error, tmp_path):
@@ -108,8 +113,48 @@ def test_disk_full_is_recognised(error, tmp_path):
     assert not tmp.exists() and isinstance(e.value, UserError)
 
 
+class _FullDisk(io.RawIOBase):
+    """A file whose disk fills after ``capacity`` bytes, as a real full disk does."""
+
+    def __init__(self, capacity: int):
+        self.left = capacity
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b) -> int:
+        if len(b) > self.left:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.left -= len(b)
+        return len(b)
+
+
+@pytest.mark.parametrize("capacity", [0, 100, 5000])
+def test_torch_save_on_a_full_disk_is_recognised(capacity):
+    # Whatever this torch version raises (OSError, "unexpected pos", "file write failed").
+    with pytest.raises(Exception) as e:
+        torch.save(torch.zeros(100_000), _FullDisk(capacity))
+    assert is_disk_full(e.value), repr(e.value)
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        OSError(errno.EACCES, "Permission denied"),
+        # torch's zip writer failing for a reason other than a short write: a bug, not a
+        # full disk, so it keeps its traceback
+        RuntimeError("[enforce fail at inline_container.cc:603] . Writer is already finalized"),
+        RuntimeError(
+            "PytorchStreamReader failed reading zip archive: failed finding central directory"
+        ),
+        RuntimeError("false INTERNAL ASSERT FAILED at inline_container.cc:792, please report"),
+    ],
+)
+def test_other_errors_are_not_disk_full(error):
+    assert not is_disk_full(error)
+
+
 def test_other_errors_pass_through(tmp_path):
-    assert not is_disk_full(OSError(errno.EACCES, "Permission denied"))
     with pytest.raises(PermissionError):
         with disk_full_is_user_error(tmp_path / "x"):
             raise PermissionError(errno.EACCES, "Permission denied")
@@ -232,3 +277,48 @@ def test_refusals_with_a_command_in_them_are_still_one_line(minari_tmp, capsys):
     assert len(err) == 1 and "python -m potentials.collect --download D4RL/door/" in err[0]
     for ds_id in ("mujoco/hopper/expert-v0", "D4RL/door/human-v2"):
         assert "\n" not in str(_unreachable(ds_id, "connection refused"))
+
+
+@pytest.mark.parametrize("where", ["missing_folder", "folder"])
+def test_report_doc_that_cannot_be_written_is_one_line(where, minari_tmp, tmp_path, capsys):
+    doc = tmp_path / "nonexistent" / "x.md" if where == "missing_folder" else tmp_path
+    assert collect.main(["--report", "--doc", str(doc)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"{PROG}: error: doc file {doc}"), err
+    assert not doc.parent.exists() if where == "missing_folder" else doc.is_dir()
+
+
+@pytest.mark.parametrize("outcome", ["returns", "raises"])
+def test_collect_sac_restores_the_callers_thread_count(outcome, tmp_path, monkeypatch):
+    from potentials.collect import sac
+
+    seen = []
+
+    def load_state(run):
+        seen.append(torch.get_num_threads())
+        if outcome == "raises":
+            raise RuntimeError("boom")
+
+    def stopped(*a, **k):  # as --stop-after-steps: no recording, no datasets
+        return SimpleNamespace(stopped=True, resumed_from=None, timesteps=0)
+
+    monkeypatch.setattr(sac, "load_state", load_state)
+    monkeypatch.setattr(sac, "train_to_budgets", stopped)
+    torch.set_num_threads(2)  # the autouse fixture restores the count afterwards
+    kw = {"out_dir": tmp_path / "work", "threads": 1, "steps": 100, "steps_per_level": 10}
+    if outcome == "raises":
+        with pytest.raises(RuntimeError, match="boom"):
+            collect.collect_sac("Hopper-v5", **kw)
+    else:
+        assert collect.collect_sac("Hopper-v5", **kw)["datasets"] == []
+    assert seen == [1] and torch.get_num_threads() == 2
+
+
+def test_torch_threads_restores_on_error():
+    from potentials.training import torch_threads
+
+    torch.set_num_threads(2)
+    with pytest.raises(KeyError), torch_threads(1):
+        assert torch.get_num_threads() == 1
+        raise KeyError
+    assert torch.get_num_threads() == 2
