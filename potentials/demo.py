@@ -89,16 +89,14 @@ def _sac(weights: Path, sac_steps: int, out: Path) -> None:
     import gymnasium as gym
     import numpy as np
     from stable_baselines3 import SAC
-    from stable_baselines3.common.logger import configure
 
     import confounded_envs  # noqa: F401  (registers the confounded IDs)
+    from confounded_envs.benchmark.sac import without_log_folder
 
     print(f"[3/3] SAC on gym.make({ENV_ID!r}, shaping={weights.name!r})")
     env = gym.make(ENV_ID, shaping=str(weights))
     model = SAC("MlpPolicy", env, learning_starts=100, batch_size=64, seed=0, verbose=0)
-    # SB3's default logger makes a folder /tmp/SB3-<time> on every learn: keep it in out.
-    model.set_logger(configure(str(out / "sb3-log"), []))
-    model.learn(sac_steps)
+    without_log_folder(model).learn(sac_steps)
     returns, shaped = _evaluate(env, model)
     print(
         f"      {len(returns)} eval episodes: true return {np.mean(returns):.1f}, "

@@ -30,6 +30,8 @@ def _no_user_registry(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.mktemp("xdg")))
     # ... nor write resumable work dirs into the developer's ~/.cache
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg-cache")))
+    # ... nor leave SB3's default log folders (/tmp/SB3-<time>) behind
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3-log")))
     monkeypatch.delenv("CONFOUNDED_ENVS_REGISTRY", raising=False)
     monkeypatch.delenv("CONFOUNDED_ENVS_CHECKPOINTS", raising=False)
 

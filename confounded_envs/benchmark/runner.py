@@ -36,7 +36,7 @@ from confounded_envs.benchmark.results import (
     read_done,
     run_dir,
 )
-from confounded_envs.benchmark.sac import SplitLRSAC, make_sac
+from confounded_envs.benchmark.sac import SplitLRSAC, make_sac, without_log_folder
 from confounded_envs.errors import UserError
 
 __all__ = ["JobResult", "run_job", "find_snapshot", "save_snapshot"]
@@ -278,6 +278,7 @@ def run_job(cfg: RunConfig, progress: str = "none") -> JobResult:
             writer.truncate(start)
             result.resumed_from = start
         if start < cfg.total_steps:
+            without_log_folder(model)
             callback = ProtocolCallback(cfg, writer, eval_env, episodes, progress)
             model.learn(
                 cfg.total_steps - start, callback=callback, reset_num_timesteps=snapshot is None

@@ -11,6 +11,8 @@ from __future__ import annotations
 import gymnasium as gym
 import torch as th
 from stable_baselines3 import SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import update_learning_rate
 
@@ -23,7 +25,18 @@ except ImportError:  # pragma: no cover - older SB3
 
 from confounded_envs.benchmark.config import SACConfig
 
-__all__ = ["SplitLRSAC", "make_sac"]
+__all__ = ["SplitLRSAC", "make_sac", "without_log_folder"]
+
+
+def without_log_folder(model: BaseAlgorithm) -> BaseAlgorithm:
+    """Give an SB3 model a logger that writes nothing, and return the model.
+
+    Why: SB3's default logger makes a folder ``/tmp/SB3-<time>`` at every ``learn`` of a
+    model without one (even with ``verbose=0``), one per job and resume, never removed.
+    Our runs log through their own CSVs, so SB3's logger has nothing to keep.
+    """
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 class SplitLRSAC(SAC):

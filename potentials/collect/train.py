@@ -52,7 +52,10 @@ def train_to_budgets(
 
     ``stop_after_steps`` stops, as a kill would, after the first checkpoint at or past it.
     """
+    from confounded_envs.benchmark.sac import without_log_folder
+
     model, resumed_from = _load_or_create(run, state)
+    without_log_folder(model)
     csv_log = CsvLog(run.work / "train_log.csv", resume_at=model.num_timesteps)
     bar = make_bar(progress, model.num_timesteps, run.max_budget, f"SAC {run.base_id}")
     callback = make_progress_callback(bar, csv_log)

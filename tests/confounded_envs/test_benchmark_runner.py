@@ -211,3 +211,11 @@ def test_ray_executor_without_ray_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ImportError, match=r"confounded-envs\[ray\]"):
         run_jobs([], executor="ray")
+
+
+def test_runs_leave_no_sb3_log_folder(tmp_path, monkeypatch):
+    """SB3's default logger would make SB3_LOGDIR (default /tmp/SB3-<time>) per learn."""
+    logdir = tmp_path / "sb3-default-log"
+    monkeypatch.setenv("SB3_LOGDIR", str(logdir))
+    res = run_job(RunConfig(ENV, "none", 0, out=str(tmp_path / "runs"), **TINY))
+    assert res.status == "finished" and not logdir.exists()
