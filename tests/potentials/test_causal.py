@@ -82,6 +82,7 @@ def test_target_formula_on_known_numbers():
     assert clipped.max() <= 3.0
 
 
+@pytest.mark.slow  # ~7 s on one thread (481 s with the 2 threads it used to set)
 def test_phase2_lands_on_the_exact_behaviour_form_bound(tmp_path):
     """With exact propensities and every state as an alternative, phase 2 is the sample
     version of the exact solver's behaviour-form backup and must converge to it."""
