@@ -12,7 +12,7 @@ from gymnasium.spaces import Box
 from confounded_envs.errors import UserError
 from confounded_envs.masks import Mask
 
-__all__ = ["MaskObservation", "box_1d", "masked_box"]
+__all__ = ["MaskObservation", "box_1d", "env_name", "masked_box"]
 
 
 def box_1d(space: gym.Space, owner: str) -> Box:
@@ -64,7 +64,7 @@ class MaskObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env, mask: Iterable[int]):
         gym.utils.RecordConstructorArgs.__init__(self, mask=list(mask))
         gym.ObservationWrapper.__init__(self, env)
-        base = box_1d(env.observation_space, _name(env))
+        base = box_1d(env.observation_space, env_name(env))
         self.mask = Mask.create(mask, obs_dim=base.shape[0])
         self.observation_space = masked_box(base, self.mask)
         self._visible = self.mask.visible
@@ -84,7 +84,7 @@ class MaskObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         return obs[self._visible], reward, terminated, truncated, info
 
 
-def _name(env: gym.Env) -> str:
+def env_name(env: gym.Env) -> str:
     """The env's ID when it has a spec, else its class name (for messages)."""
     spec = env.spec
     return spec.id if spec is not None else type(env.unwrapped).__name__

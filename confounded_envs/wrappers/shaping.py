@@ -10,6 +10,7 @@ import numpy as np
 
 from confounded_envs.errors import UserError
 from confounded_envs.potential import Potential, as_potential
+from confounded_envs.wrappers.mask_observation import env_name
 
 __all__ = ["PotentialShapedReward", "NonFinitePotentialError", "check_pbrs_args"]
 
@@ -49,11 +50,6 @@ def non_finite_error(env_id: str, step: int, obs: np.ndarray, phi: float) -> Use
         f"{shown}; a potential must be finite (check the shaping callable, or the checkpoint's "
         "obs_std/weights, or a NaN in the observation)."
     )
-
-
-def _env_id(env: gym.Env) -> str:
-    spec = env.spec
-    return spec.id if spec is not None else type(env.unwrapped).__name__
 
 
 class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -99,7 +95,7 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         self.potential: Potential = as_potential(potential)
         self.beta, self.gamma = check_pbrs_args(beta, gamma)
-        self.env_id = env_id or _env_id(env)
+        self.env_id = env_id or env_name(env)
         self._phi = 0.0
         self._t = 0  # steps since reset, for the error message
         # Potentials that can score one row directly skip the batch round trip.
