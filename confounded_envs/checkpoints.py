@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from confounded_envs.errors import UserError
+from confounded_envs.errors import UserError, is_int, is_number
 
 __all__ = [
     "CheckpointError",
@@ -85,18 +85,10 @@ def _required_fields() -> list[str]:
     return [k for k, f in fields.items() if f.default is MISSING and f.default_factory is MISSING]
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
 def _check_vector(data: dict[str, Any], key: str, source: str, positive: bool) -> None:
     """``obs_mean``/``obs_std``: ``obs_dim`` finite numbers (and > 0 for a scale)."""
     v, n = data[key], data["obs_dim"]
-    if not isinstance(v, list) or not all(_is_number(x) for x in v):
+    if not isinstance(v, list) or not all(is_number(x) for x in v):
         raise CheckpointError(f"{source}: field {key} must be a list of numbers, got {v!r:.80}.")
     if len(v) != n:
         raise CheckpointError(
@@ -148,7 +140,7 @@ def _check_reward_normalisation(rn: Any, source: str) -> None:
     for k, x in rn.items():
         if isinstance(x, str):  # e.g. "kind": "standardise"
             continue
-        if not _is_number(x) or not math.isfinite(x) or (k in ("std", "scale") and x == 0):
+        if not is_number(x) or not math.isfinite(x) or (k in ("std", "scale") and x == 0):
             raise CheckpointError(
                 f"{source}: field reward_normalisation.{k} is {x!r}; it must be a finite "
                 "number (and non-zero for std/scale)."
@@ -176,11 +168,11 @@ def validate_metadata(data: Any, source: str) -> None:
         if not isinstance(data[key], str):
             raise CheckpointError(f"{source}: field {key} must be a string, got {data[key]!r}.")
     for key in ("obs_dim", "base_obs_dim"):
-        if not _is_int(data[key]) or data[key] <= 0:
+        if not is_int(data[key]) or data[key] <= 0:
             raise CheckpointError(
                 f"{source}: field {key} must be a positive integer, got {data[key]!r}."
             )
-    if not isinstance(data["mask"], list) or not all(_is_int(d) for d in data["mask"]):
+    if not isinstance(data["mask"], list) or not all(is_int(d) for d in data["mask"]):
         raise CheckpointError(f"{source}: field mask must be a list of integers.")
     _check_mask(data, source)
     net = data["network"]
@@ -191,7 +183,7 @@ def validate_metadata(data: Any, source: str) -> None:
     _check_vector(data, "obs_mean", source, positive=False)
     _check_vector(data, "obs_std", source, positive=True)
     _check_reward_normalisation(data["reward_normalisation"], source)
-    if not _is_number(data["gamma"]) or not 0 <= data["gamma"] <= 1:
+    if not is_number(data["gamma"]) or not 0 <= data["gamma"] <= 1:
         raise CheckpointError(f"{source}: field gamma must be in [0, 1], got {data['gamma']!r}.")
 
 

@@ -1,4 +1,5 @@
-"""User errors: one class for a mistake in what was asked, and the CLI wrapper that prints it.
+"""User errors: one class for a mistake in what was asked, the CLI wrapper that prints it,
+and the type tests the input checks share.
 
 Library code raises :class:`UserError` (a ``ValueError``, so ``except ValueError`` in
 user code keeps working) when the input, not the code, is wrong: a bad argument, a
@@ -18,8 +19,9 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from typing import Any
 
-__all__ = ["UserError", "EXIT_USER_ERROR", "EXIT_INTERRUPTED", "run_cli"]
+__all__ = ["UserError", "EXIT_USER_ERROR", "EXIT_INTERRUPTED", "is_int", "is_number", "run_cli"]
 
 EXIT_USER_ERROR = 2  # argparse's code for a usage error
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
@@ -27,6 +29,16 @@ EXIT_INTERRUPTED = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
 
 class UserError(ValueError):
     """The input is wrong, not the code: the message says what and how to fix it."""
+
+
+def is_int(v: Any) -> bool:
+    """A Python ``int`` (a ``bool`` is not one here: ``True`` is no count)."""
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def is_number(v: Any) -> bool:
+    """A Python ``int`` or ``float``, not a ``bool`` (finiteness is the caller's check)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def run_cli(main: Callable[[], int | None], prog: str, resumable: bool = True) -> int:

@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium.envs.registration import load_env_creator
 
 from confounded_envs.checkpoints import Checkpoint, load_checkpoint
-from confounded_envs.errors import UserError
+from confounded_envs.errors import UserError, is_int
 from confounded_envs.masks import validate_mask
 from confounded_envs.potential import MLPPotential, Potential, as_potential
 from confounded_envs.registry import (
@@ -176,7 +176,7 @@ def _check_args(beta: float | None, gamma_pbrs: float) -> None:
 def _check_steps(max_episode_steps: int | None) -> None:
     """None (the task's limit) or a positive integer: 0 would silently mean the default."""
     steps = max_episode_steps
-    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+    if steps is not None and (not is_int(steps) or steps < 1):
         raise UserError(
             f"max_episode_steps must be a positive integer or None (the task's limit), "
             f"got {steps!r}."

@@ -47,7 +47,7 @@ import gymnasium as gym
 import yaml
 
 from confounded_envs.checkpoints import checkpoint_paths, sha256_file
-from confounded_envs.errors import UserError
+from confounded_envs.errors import UserError, is_int, is_number
 from confounded_envs.masks import mask_from_suffix, mask_to_suffix
 
 __all__ = [
@@ -172,7 +172,7 @@ def _mapping(value: Any, source: Path, where: str) -> dict[str, Any]:
 
 
 def _number(value: Any, source: Path, where: str, kind: type) -> Any:
-    if isinstance(value, bool) or not isinstance(value, (int, float) if kind is float else int):
+    if not (is_number(value) if kind is float else is_int(value)):
         raise _fail(source, where, f"must be {'a number' if kind is float else 'an integer'}.")
     return kind(value)
 

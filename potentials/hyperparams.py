@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -33,7 +32,7 @@ from confounded_envs.argparsing import (
     rate,
     unit_interval,
 )
-from confounded_envs.errors import UserError
+from confounded_envs.errors import UserError, is_int, is_number
 
 __all__ = ["KINDS", "argtype", "check_config"]
 
@@ -57,10 +56,8 @@ def argtype(kind: str) -> Callable[[str], Any]:
 
 
 def _ok(kind: str, value: Any) -> bool:
-    if kind.endswith("_int"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            return False
-    elif isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    # The type here (a string "5" would parse); the range (and finiteness) by the argtype.
+    if not (is_int(value) if kind.endswith("_int") else is_number(value)):
         return False
     try:
         argtype(kind)(str(value))
