@@ -13,11 +13,14 @@ bug), and those must keep their traceback rather than read as "disk full".
 Example:
     >>> with disk_full_is_user_error(path, cleanup=[tmp]):  # doctest: +SKIP
     ...     torch.save(state, tmp)
+    >>> with replaced_via(path, path.with_suffix(".tmp")) as tmp:  # doctest: +SKIP
+    ...     tmp.write_text(text)  # path is replaced whole, or not at all
 """
 
 from __future__ import annotations
 
 import errno
+import os
 import re
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -25,7 +28,7 @@ from pathlib import Path
 
 from confounded_envs.errors import UserError
 
-__all__ = ["DiskFullError", "is_disk_full", "disk_full_is_user_error"]
+__all__ = ["DiskFullError", "is_disk_full", "disk_full_is_user_error", "replaced_via"]
 
 # How each writer words ENOSPC when it does not raise an OSError with errno 28.
 _MARKERS: tuple[str | re.Pattern[str], ...] = (
@@ -70,3 +73,14 @@ def disk_full_is_user_error(path: str | Path, cleanup: Iterable[str | Path] = ()
             f"disk full: could not write {path} ({type(e).__name__}: {e}). Free space on "
             f"the disk of {where} (df -h {where}) and rerun the same command to resume."
         ) from e
+
+
+@contextmanager
+def replaced_via(path: Path, tmp: Path) -> Iterator[Path]:
+    """Write ``tmp`` in the block, then rename it onto ``path``: a kill never leaves half a
+    file at ``path``. A full disk is :func:`disk_full_is_user_error`'s, ``tmp`` removed;
+    on any error ``path`` keeps what it held.
+    """
+    with disk_full_is_user_error(path, cleanup=[tmp]):
+        yield tmp
+    os.replace(tmp, path)

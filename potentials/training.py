@@ -18,7 +18,6 @@ import copy
 import csv
 import dataclasses
 import json
-import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -29,7 +28,7 @@ import torch
 from torch import nn
 
 from confounded_envs.errors import UserError
-from potentials.diskfull import disk_full_is_user_error
+from potentials.diskfull import disk_full_is_user_error, replaced_via
 
 __all__ = [
     "FitOutput",
@@ -214,10 +213,9 @@ class Trainer:
             "history": history,
             "best": best,
         }
-        tmp = snap.with_suffix(".pt.tmp")
-        with disk_full_is_user_error(snap, cleanup=[tmp]):
+        # atomic: a kill mid-write leaves the previous snapshot
+        with replaced_via(snap, snap.with_suffix(".pt.tmp")) as tmp:
             torch.save(state, tmp)
-        os.replace(tmp, snap)  # atomic: a kill mid-write leaves the previous snapshot
 
     def _load(self, snap: Path, phase: Phase):
         state = torch.load(snap, weights_only=True)

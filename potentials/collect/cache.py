@@ -7,13 +7,12 @@ asked: steps, episodes, seed, budget); a cache made for other settings is ignore
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from potentials.diskfull import disk_full_is_user_error
+from potentials.diskfull import replaced_via
 
 __all__ = ["load_episodes", "save_episodes"]
 
@@ -22,8 +21,8 @@ _FIELDS = ("actions", "rewards", "terminations", "truncations")
 
 def save_episodes(path: Path, eps: list[dict], want: dict[str, Any]) -> None:
     """Write ``eps`` to ``path`` (via a ``.tmp.npz`` and a rename)."""
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    with disk_full_is_user_error(path, cleanup=[tmp]):
+    # np.savez appends ".npz" to a name without it: the tmp name keeps it.
+    with replaced_via(path, path.with_name(path.stem + ".tmp.npz")) as tmp:
         np.savez(
             tmp,
             lengths=np.array([len(e["rewards"]) for e in eps]),
@@ -32,7 +31,6 @@ def save_episodes(path: Path, eps: list[dict], want: dict[str, Any]) -> None:
             **{k: np.concatenate([e[k] for e in eps]) for k in _FIELDS},
             want=json.dumps(want, sort_keys=True),
         )
-    os.replace(tmp, path)
 
 
 def load_episodes(path: Path, want: dict[str, Any]) -> list[dict] | None:

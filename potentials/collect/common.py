@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shlex
 import sys
 import time
@@ -12,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from potentials.diskfull import disk_full_is_user_error
+from potentials.diskfull import replaced_via
 
 __all__ = ["AUTHOR", "atomic_json", "command", "log", "returns"]
 
@@ -30,10 +29,8 @@ def command() -> str:
 
 def atomic_json(path: Path, data: dict) -> None:
     """Write via a ``.tmp`` and rename, so a kill never leaves half a file."""
-    tmp = path.with_suffix(".tmp")
-    with disk_full_is_user_error(path, cleanup=[tmp]):
+    with replaced_via(path, path.with_suffix(".tmp")) as tmp:
         tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    os.replace(tmp, path)
 
 
 def returns(episodes: Sequence[dict]) -> np.ndarray:
