@@ -21,6 +21,7 @@ from confounded_envs.benchmark.config import SHAPING_METHODS, RunConfig, check_a
 from confounded_envs.errors import UserError
 from confounded_envs.registry import package_registry, parse_confounded_id
 from confounded_envs.wrappers import PotentialShapedReward
+from confounded_envs.wrappers.mask_observation import env_name
 
 __all__ = [
     "Float32Observation",
@@ -57,10 +58,9 @@ class Float32Observation(gym.ObservationWrapper):
         super().__init__(env)
         space = env.observation_space
         if not isinstance(space, gym.spaces.Box):
-            name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
             raise UserError(
-                f"{name} has observation space {space}, but the benchmark's SAC needs a Box "
-                "(vector) observation; pick a task with one."
+                f"{env_name(env)} has observation space {space}, but the benchmark's SAC needs "
+                "a Box (vector) observation; pick a task with one."
             )
         self.observation_space = gym.spaces.Box(
             space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32
