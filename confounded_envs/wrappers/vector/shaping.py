@@ -80,9 +80,9 @@ class VectorPotentialShapedReward(VectorWrapper):
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         # Steps since reset, for error messages: rows that only reset now restart at 0.
         self._t = np.where(self._just_done, 0, self._t + 1) if not same_step else self._t + 1
-        phi_final = np.zeros(self.num_envs)
         if same_step:
             # Finished rows already hold their reset obs; s' is in info["final_obs"].
+            phi_final = np.zeros(self.num_envs)
             rows = np.flatnonzero(trunc & ~term)
             if rows.size:
                 final = np.stack([info["final_obs"][i] for i in rows])
