@@ -85,7 +85,7 @@ def _evaluate(env, model, steps: int = 1000) -> tuple[list[float], list[float]]:
     return returns, shaped
 
 
-def _sac(weights: Path, sac_steps: int, out: Path) -> None:
+def _sac(weights: Path, sac_steps: int) -> None:
     import gymnasium as gym
     import numpy as np
     from stable_baselines3 import SAC
@@ -129,7 +129,7 @@ def _demo(out: Path, sac_steps: int) -> None:
     os.environ["MINARI_DATASETS_PATH"] = str(out / "minari")
     try:
         weights = _fit(out)
-        _sac(weights, sac_steps, out)
+        _sac(weights, sac_steps)
     finally:
         if before is None:
             os.environ.pop("MINARI_DATASETS_PATH", None)

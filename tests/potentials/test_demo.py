@@ -43,7 +43,7 @@ def _fake_steps(monkeypatch, fail: bool = False):
         weights.write_bytes(b"x" * 1000)
         return weights
 
-    def sac(weights, steps, out):
+    def sac(weights, steps):
         if fail:
             raise UserError("SAC failed")
 
