@@ -163,7 +163,7 @@ def _find_shaper(env: gym.Env) -> PotentialShapedReward | None:
     return None
 
 
-def shaping_info(env: gym.Env, cfg: RunConfig) -> dict[str, Any]:
+def shaping_info(env: gym.Env) -> dict[str, Any]:
     """What was actually applied (resolved beta, potential file and hash), for config.json.
 
     Read from the env's own potential (the file ``gym.make`` loaded and the sha256 it was

@@ -255,7 +255,7 @@ def run_job(cfg: RunConfig, progress: str = "none") -> JobResult:
             frame_stack=cfg.frame_stack,
             max_episode_steps=cfg.max_episode_steps,
         )
-        applied = shaping_info(env, cfg)
+        applied = shaping_info(env)
         snapshot = find_snapshot(directory)
         if snapshot is not None:
             _check_compatible(directory, cfg, applied)

@@ -396,7 +396,7 @@ def test_shaping_info_reports_what_make_loaded_not_a_new_lookup(tiny_checkpoint_
     other = tmp_path / "other"
     write_random_checkpoint(other / ID / "causal", seed=9)
     cfg.checkpoint_dir = str(other)
-    info = shaping_info(env, cfg)
+    info = shaping_info(env)
     assert info["potential_path"] == str(loaded)
     assert info["potential_sha256"] == sha256_file(loaded)
     assert info["shaped"] and info["beta"] == 0.1 and info["gamma_pbrs"] == 1.0
