@@ -33,8 +33,8 @@ from scipy.stats import spearmanr
 
 from confounded_envs.benchmark.envs import make_env
 from confounded_envs.benchmark.markdown import md_table
-from confounded_envs.benchmark.runner import find_snapshot
 from confounded_envs.benchmark.sac import SplitLRSAC
+from confounded_envs.benchmark.snapshots import find_snapshot
 
 SEED_BASE = 10**8  # far from the protocol's training and evaluation seeds
 

@@ -29,7 +29,8 @@ from confounded_envs.benchmark.results import ResultWriter, read_done, run_dir
 
 # Heavy parts (SB3 + torch, pandas), loaded on first use.
 _LAZY = {
-    "run_job": "runner",
+    "run_job": "engines",
+    "run_unit": "engines",
     "JobResult": "runner",
     "SplitLRSAC": "sac",
     "make_sac": "sac",

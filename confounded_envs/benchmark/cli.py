@@ -27,7 +27,16 @@ from confounded_envs.argparsing import (
     positive_int,
     unit_interval,
 )
-from confounded_envs.benchmark.config import ARMS, SACConfig, check_arm, parse_list, parse_seeds
+from confounded_envs.benchmark.config import (
+    ARMS,
+    ENGINES,
+    PRECISIONS,
+    SACConfig,
+    check_arm,
+    parse_list,
+    parse_seeds,
+)
+from confounded_envs.benchmark.engines import MAX_SEEDS_PER_PROCESS
 from confounded_envs.errors import UserError, run_cli
 
 __all__ = ["main", "build_parser"]
@@ -141,6 +150,24 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         default=50_000,
         help="save model + replay buffer every this many steps (and at the end)",
     )
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="sb3",
+        help="who trains SAC: sb3 (a process a seed) or batched (the seeds of an env "
+        "stacked in one process; docs/benchmark.md, Engines)",
+    )
+    p.add_argument(
+        "--seeds-per-process",
+        type=positive_int,
+        default=MAX_SEEDS_PER_PROCESS,
+        help="batched engine: at most this many seeds in one process",
+    )
+    p.add_argument(
+        "--keep-buffers",
+        action="store_true",
+        help="keep a finished run's replay buffer (deleted by default; extending a run needs it)",
+    )
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="where jobs run")
     p.add_argument(
         "--workers", type=positive_int, default=1, help="parallel jobs (local processes)"
@@ -201,6 +228,26 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         type=_type(_device),
         default=_D.device,
         help="torch device ('auto', 'cpu', 'cuda', 'cuda:1')",
+    )
+    s.add_argument(
+        "--policy-frequency",
+        type=positive_int,
+        default=None,
+        help="one actor update every k-th gradient step (default: 2 on batched, the "
+        "paper's; sb3 supports only 1)",
+    )
+    s.add_argument(
+        "--residual-blocks",
+        type=nonnegative_int,
+        default=0,
+        help="batched: K residual blocks of --net-arch's width instead of the plain MLP "
+        "(the paper's table lists 2)",
+    )
+    s.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default="fp32",
+        help="batched: bf16 matmuls with fp32 master weights (fp32 where the CPU lacks bf16)",
     )
 
 
@@ -292,6 +339,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         buffer_size=args.buffer_size,
         net_arch=args.net_arch,
         device=args.device,
+        policy_frequency=args.policy_frequency,
+        residual_blocks=args.residual_blocks,
     )
     jobs = plan.plan_jobs(
         parse_list(args.env),
@@ -309,10 +358,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         registry=args.registry,
         out=args.out,
         sac=sac,
+        engine=args.engine,
+        precision=args.precision,
+        keep_buffers=args.keep_buffers,
     )
     if not args.no_preflight:
         plan.preflight(jobs)
-    results = executors.run_jobs(jobs, args.executor, args.workers, args.ray_address)
+    results = executors.run_jobs(
+        jobs, args.executor, args.workers, args.ray_address, max_seeds=args.seeds_per_process
+    )
     for r in sorted(results, key=lambda r: (r.env, r.method, r.seed)):
         extra = f" (resumed at {r.resumed_from})" if r.resumed_from is not None else ""
         print(f"{r.status:8s} {r.env}/{r.method}/seed{r.seed}: {r.timesteps} steps{extra}")

@@ -21,6 +21,9 @@ from confounded_envs.registry import SHAPING_METHODS
 __all__ = [
     "BASELINE",
     "DEVIATIONS",
+    "ENGINES",
+    "PRECISIONS",
+    "deviations",
     "ARMS",
     "METHOD_ORDER",
     "DISPLAY",
@@ -49,13 +52,47 @@ DISPLAY = {
     "framestack": "Frame-stack SAC",
     "causal": "Causal PBRS",
 }
-# Where SB3 SAC differs from the paper's SAC; saved in every config.json.
-DEVIATIONS = {
-    "policy_delay": "paper: actor trained every 2nd step; SB3 SAC: at every gradient step",
-    "learning_rates": "SB3 has one lr; SplitLRSAC gives the critic optimizer its own (q_lr)",
+# The engines that train the protocol's SAC (benchmark/engines/); see docs/benchmark.md.
+ENGINES = ("sb3", "batched")
+PRECISIONS = ("fp32", "bf16")
+# Each engine's policy frequency when none is given: SB3 cannot delay the actor; the
+# batched engine follows the paper's table (2, read as TD3's delay).
+DEFAULT_POLICY_FREQUENCY = {"sb3": 1, "batched": 2}
+# Where our SAC differs from the paper's; each run saves its engine's in config.json.
+_SHARED_DEVIATIONS = {
     "recurrent_sac": "not in SB3; the 'framestack' method stacks the last k observations",
     "learning_starts_buffer_size": "not in the paper; CleanRL SAC defaults (5000, 1e6)",
 }
+ENGINE_DEVIATIONS = {
+    "sb3": {
+        "policy_delay": "paper: actor trained every 2nd step; SB3 SAC: at every gradient step",
+        "learning_rates": "SB3 has one lr; SplitLRSAC gives the critic optimizer its own (q_lr)",
+        **_SHARED_DEVIATIONS,
+    },
+    "batched": {
+        "snapshot_truncation": "a snapshot ends the running training episodes as a "
+        "truncation would (the env resets, reseeded from (seed, step)); this makes a "
+        "resumed run bit-identical to an uninterrupted one",
+        "policy_delay": "--policy-frequency k: one actor update every k-th gradient step "
+        "(TD3's reading; CleanRL makes k actor updates every k-th step)",
+        **_SHARED_DEVIATIONS,
+    },
+}
+DEVIATIONS = ENGINE_DEVIATIONS["sb3"]  # what SB3 runs record (the default engine)
+RESIDUAL_DEVIATION = (
+    "paper: 'Num Residual Blocks 2' for the online nets; default here: the plain MLP of "
+    "--net-arch (see --residual-blocks)"
+)
+
+
+def deviations(engine: str, residual_blocks: int) -> dict[str, str]:
+    """The deviations a run of ``engine`` records in its config.json."""
+    devs = dict(ENGINE_DEVIATIONS[engine])
+    if residual_blocks != 2:
+        devs["residual_blocks"] = RESIDUAL_DEVIATION
+    return devs
+
+
 # Training seeds stay below this; evaluation seeds are drawn at or above it.
 MAX_TRAIN_SEED = 1 << 31
 
@@ -101,6 +138,23 @@ class SACConfig:
     buffer_size: int = 1_000_000
     learning_starts: int = 5_000
     device: str = "auto"
+    # One actor update every k-th gradient step; None: the engine's default
+    # (DEFAULT_POLICY_FREQUENCY). SB3 supports only 1.
+    policy_frequency: int | None = None
+    # 0: the plain MLP of net_arch; K > 0: K residual blocks of net_arch's single width
+    # (batched engine only; engines/batched/nets.py says what a block is).
+    residual_blocks: int = 0
+
+    def __post_init__(self) -> None:
+        if self.policy_frequency is not None and self.policy_frequency < 1:
+            raise UserError(f"policy_frequency must be >= 1, got {self.policy_frequency}")
+        if self.residual_blocks < 0:
+            raise UserError(f"residual_blocks must be >= 0, got {self.residual_blocks}")
+        if self.residual_blocks and len(set(self.net_arch)) != 1:
+            raise UserError(
+                f"--residual-blocks needs one hidden width (e.g. --net-arch 256), got "
+                f"{','.join(map(str, self.net_arch))}"
+            )
 
 
 @dataclass
@@ -120,6 +174,10 @@ class RunConfig:
         max_episode_steps: override the env's episode limit (tests, quick checks).
         checkpoint_dir, registry: where the shaping potentials are found.
         out: root of the results tree.
+        engine: ``"sb3"`` (one process a seed) or ``"batched"`` (seeds stacked in one process).
+        precision: ``"fp32"`` or ``"bf16"`` matmuls (batched engine; falls back to fp32
+            on a CPU without native bf16, recorded in config.json).
+        keep_buffers: keep a finished run's replay buffer (deleted by default).
     """
 
     env_id: str
@@ -137,20 +195,54 @@ class RunConfig:
     registry: str | None = None
     out: str = "runs/bench"
     sac: SACConfig = field(default_factory=SACConfig)
+    engine: str = "sb3"
+    precision: str = "fp32"
+    keep_buffers: bool = False
 
     # Fields a rerun may change without invalidating the saved run: a larger budget
-    # continues it, snapshot cadence and paths only say where/how often to save.
+    # continues it, snapshot cadence and paths only say where/how often to save. The
+    # batched engine's snapshots end episodes, so there its cadence is part of the run.
     _MUTABLE = ("total_steps", "snapshot_every", "out", "checkpoint_dir", "registry")
 
     def __post_init__(self) -> None:
         if isinstance(self.sac, dict):
             self.sac = SACConfig(**self.sac)
         check_arm(self.method)
+        self._check_engine()
         if not 0 <= self.seed < MAX_TRAIN_SEED:
             raise UserError(f"seed must be in [0, 2**31), got {self.seed}")
         for name in ("total_steps", "eval_every", "eval_episodes", "snapshot_every"):
             if getattr(self, name) <= 0:
                 raise UserError(f"{name} must be positive, got {getattr(self, name)}")
+
+    def _check_engine(self) -> None:
+        if self.engine not in ENGINES:
+            raise UserError(f"unknown engine {self.engine!r}; choose from {', '.join(ENGINES)}")
+        if self.precision not in PRECISIONS:
+            raise UserError(f"unknown precision {self.precision!r}; choose from fp32, bf16")
+        if self.sac.policy_frequency is None:
+            self.sac.policy_frequency = DEFAULT_POLICY_FREQUENCY[self.engine]
+        if self.engine == "sb3":
+            for what, value, ok in (
+                ("--policy-frequency", self.sac.policy_frequency, 1),
+                ("--residual-blocks", self.sac.residual_blocks, 0),
+                ("--precision", self.precision, "fp32"),
+            ):
+                if value != ok:
+                    raise UserError(
+                        f"{what} {value} needs --engine batched (SB3 SAC has no such setting)"
+                    )
+        elif self.method == "framestack":
+            raise UserError(
+                "method 'framestack' runs on --engine sb3 only (the batched engine stacks "
+                "no frames); run it in its own command with --engine sb3"
+            )
+
+    @property
+    def mutable_fields(self) -> tuple[str, ...]:
+        if self.engine == "batched":
+            return tuple(f for f in self._MUTABLE if f != "snapshot_every") + ("keep_buffers",)
+        return (*self._MUTABLE, "keep_buffers")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -162,7 +254,7 @@ class RunConfig:
 
     def identity(self) -> dict[str, Any]:
         """The settings a resumed run must share with the saved one."""
-        return {k: v for k, v in self.to_dict().items() if k not in self._MUTABLE}
+        return {k: v for k, v in self.to_dict().items() if k not in self.mutable_fields}
 
     def save(self, path: str | Path, extra: dict[str, Any] | None = None) -> None:
         data = {**self.to_dict(), **(extra or {})}

@@ -1,9 +1,11 @@
 """Where jobs run: in this process, in local worker processes, or as Ray tasks on a cluster.
 
-All executors call :func:`~confounded_envs.benchmark.runner.run_job` and so
-write the same results tree; a failing job is reported as ``status="failed"``
-without stopping the others. With Ray, ``--out`` must be a path every node can
-write (a shared filesystem), and the package must be installed on every node.
+Executors run *units* (:func:`~confounded_envs.benchmark.engines.make_units`): one SB3
+job, or the seeds one batched process trains. All call
+:func:`~confounded_envs.benchmark.engines.run_unit` and so write the same results tree; a
+failing unit reports its jobs as ``status="failed"`` without stopping the others. With
+Ray, ``--out`` must be a path every node can write (a shared filesystem), and the
+package must be installed on every node.
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 
 from confounded_envs.benchmark.config import RunConfig
-from confounded_envs.benchmark.envs import env_key
-from confounded_envs.benchmark.runner import JobResult, run_job
+from confounded_envs.benchmark.engines import MAX_SEEDS_PER_PROCESS, Unit, make_units, run_unit
+from confounded_envs.benchmark.runner import JobResult
 from confounded_envs.errors import UserError
 
 __all__ = ["EXECUTORS", "run_jobs", "LocalExecutor", "RayExecutor"]
@@ -28,24 +30,14 @@ RAY_MISSING = (
 )
 
 
-def _failed(cfg: RunConfig, error: BaseException) -> JobResult:
-    from confounded_envs.benchmark.results import run_dir
-
-    key = env_key(cfg.env_id, cfg.method)
+def _failed(unit: Unit, error: BaseException) -> list[JobResult]:
     # A mistake in the input says what to fix; only a bug needs its traceback.
     text = (
         f"error: {error}"
         if isinstance(error, UserError)
         else "".join(traceback.format_exception(type(error), error, error.__traceback__))
     )
-    return JobResult(
-        key,
-        cfg.method,
-        cfg.seed,
-        str(run_dir(cfg.out, key, cfg.method, cfg.seed)),
-        "failed",
-        error=text,
-    )
+    return [JobResult.of(cfg, "failed", error=text) for cfg in unit]
 
 
 def _worker_init() -> None:
@@ -79,16 +71,16 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
         process.terminate()
 
 
-def _run_safely(cfg: RunConfig, progress: str) -> JobResult:
+def _run_safely(unit: Unit, progress: str) -> list[JobResult]:
     try:
-        return run_job(cfg, progress=progress)
-    except Exception as e:  # report, keep the other jobs going
-        return _failed(cfg, e)
+        return run_unit(unit, progress=progress)
+    except Exception as e:  # report, keep the other units going
+        return _failed(unit, e)
 
 
-def _run_in_worker(cfg: RunConfig) -> JobResult:
+def _run_in_worker(unit: Unit) -> list[JobResult]:
     _worker_init()
-    return _run_safely(cfg, "log")
+    return _run_safely(unit, "log")
 
 
 def _init_local_worker() -> None:
@@ -105,18 +97,18 @@ class LocalExecutor:
     def __init__(self, workers: int = 1):
         self.workers = max(1, int(workers))
 
-    def map(self, configs: Sequence[RunConfig]) -> Iterator[JobResult]:
+    def map(self, units: Sequence[Unit]) -> Iterator[list[JobResult]]:
         if self.workers == 1:
             # One thread here too: torch's default (all cores) next to any other busy
             # process makes its threads wait on each other; SAC ran 30x slower that way.
             _worker_init()
-            for cfg in configs:
-                yield _run_safely(cfg, "bar")
+            for unit in units:
+                yield _run_safely(unit, "bar")
             return
         with ProcessPoolExecutor(
             self.workers, mp_context=get_context("spawn"), initializer=_init_local_worker
         ) as pool:
-            futures = {pool.submit(_run_in_worker, cfg): cfg for cfg in configs}
+            futures = {pool.submit(_run_in_worker, unit): unit for unit in units}
             try:
                 for fut in as_completed(futures):
                     try:
@@ -151,16 +143,16 @@ class RayExecutor:
                 ray.init(address=address)
         self._task = ray.remote(num_cpus=1)(_run_in_worker)
 
-    def map(self, configs: Sequence[RunConfig]) -> Iterator[JobResult]:
-        pending = {self._task.remote(cfg): cfg for cfg in configs}
+    def map(self, units: Sequence[Unit]) -> Iterator[list[JobResult]]:
+        pending = {self._task.remote(unit): unit for unit in units}
         while pending:
             ready, _ = self.ray.wait(list(pending), num_returns=1)
             for ref in ready:
-                cfg = pending.pop(ref)
+                unit = pending.pop(ref)
                 try:
                     yield self.ray.get(ref)
                 except Exception as e:  # the task's worker died
-                    yield _failed(cfg, e)
+                    yield _failed(unit, e)
 
 
 def run_jobs(
@@ -169,26 +161,32 @@ def run_jobs(
     workers: int = 1,
     ray_address: str = "auto",
     progress: bool = True,
+    max_seeds: int = MAX_SEEDS_PER_PROCESS,
 ) -> list[JobResult]:
-    """Run every job on the chosen executor; returns their results in completion order."""
+    """Run every job on the chosen executor; returns their results in completion order.
+
+    Batched jobs are grouped into units of at most ``max_seeds`` seeds a process.
+    """
     runner: LocalExecutor | RayExecutor
     if executor == "local":
         runner = LocalExecutor(workers)
     elif executor == "ray":
         runner = RayExecutor(ray_address, workers)
     else:
-        raise ValueError(f"unknown executor {executor!r}; choose from {list(EXECUTORS)}")
+        raise UserError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
+    units = make_units(configs, workers, max_seeds)
     results = []
     bar = None
     if progress and len(configs) > 1:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(configs), desc="jobs", unit="job", file=sys.stderr)
-    for res in runner.map(configs):
-        results.append(res)
+    for unit_results in runner.map(units):
+        results += unit_results
         if bar is not None:
-            bar.set_postfix_str(f"{res.env}/{res.method}/seed{res.seed}: {res.status}")
-            bar.update(1)
+            for res in unit_results:
+                bar.set_postfix_str(f"{res.env}/{res.method}/seed{res.seed}: {res.status}")
+            bar.update(len(unit_results))
     if bar is not None:
         bar.close()
     return results

@@ -178,7 +178,7 @@ def test_ctrl_c_during_run_says_how_to_resume_and_exits_130(monkeypatch, capsys,
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(executors, "run_job", interrupted)
+    monkeypatch.setattr(executors, "run_unit", interrupted)
     assert main(_run("--out", str(tmp_path))) == 130
     err = capsys.readouterr().err
     assert f"{PROG} run: interrupted; rerun the same command to resume" in err

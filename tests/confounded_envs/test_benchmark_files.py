@@ -6,7 +6,9 @@ import types
 
 import pytest
 
-from confounded_envs.benchmark import ResultWriter, results, runner
+from confounded_envs.benchmark import ResultWriter, results
+from confounded_envs.benchmark.config import RunConfig
+from confounded_envs.benchmark.engines import sb3 as runner
 from confounded_envs.benchmark.results import read_done, read_result_csv
 from confounded_envs.benchmark.summarize import SummaryOptions, load_evals, summarize
 from confounded_envs.errors import UserError
@@ -147,7 +149,7 @@ def test_snapshot_fsyncs_the_rows_before_it(tmp_path, monkeypatch):
     order: list[str] = []
     monkeypatch.setattr(w, "sync", lambda real=w.sync: (order.append("sync"), real()))
     monkeypatch.setattr(runner, "save_snapshot", lambda *a: order.append("snapshot"))
-    cfg = runner.RunConfig(env_id=ENV, method="none", seed=0, out=str(tmp_path))
+    cfg = RunConfig(env_id=ENV, method="none", seed=0, out=str(tmp_path))
     cb = runner.ProtocolCallback(cfg, w, eval_env=None, episodes=1)
     cb.model = types.SimpleNamespace(num_timesteps=200)
     cb._snapshot_due_now = True

@@ -10,13 +10,13 @@ import pandas as pd
 import pytest
 
 import confounded_envs  # noqa: F401
-from confounded_envs.benchmark import runner
 from confounded_envs.benchmark.cli import main
 from confounded_envs.benchmark.config import RunConfig, SACConfig
+from confounded_envs.benchmark.engines import run_job
+from confounded_envs.benchmark.engines import sb3 as runner
 from confounded_envs.benchmark.envs import make_train_env
 from confounded_envs.benchmark.executors import run_jobs
 from confounded_envs.benchmark.plan import plan_jobs
-from confounded_envs.benchmark.runner import run_job
 from confounded_envs.benchmark.sac import SplitLRSAC, make_sac
 from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
 
@@ -112,7 +112,7 @@ def test_critic_and_actor_learning_rates(tmp_path):
 
 @pytest.mark.slow
 def test_resume_continues_from_the_snapshot_and_skips_finished_runs(tmp_path, monkeypatch):
-    cfg = RunConfig(ENV, "none", 0, out=str(tmp_path), **TINY)
+    cfg = RunConfig(ENV, "none", 0, out=str(tmp_path), keep_buffers=True, **TINY)
     run_dir = tmp_path / ENV / "none" / "seed0"
     assert run_job(cfg).status == "finished"
     first = _eval(run_dir)
@@ -219,3 +219,13 @@ def test_runs_leave_no_sb3_log_folder(tmp_path, monkeypatch):
     monkeypatch.setenv("SB3_LOGDIR", str(logdir))
     res = run_job(RunConfig(ENV, "none", 0, out=str(tmp_path / "runs"), **TINY))
     assert res.status == "finished" and not logdir.exists()
+
+
+def test_sb3_deletes_a_finished_runs_buffer_and_refuses_to_extend_without_it(tmp_path):
+    cfg = RunConfig(ENV, "none", 0, out=str(tmp_path), **TINY)
+    res = run_job(cfg)
+    snapshot = tmp_path / ENV / "none" / "seed0" / "snapshot"
+    assert res.status == "finished" and (snapshot / "model.zip").is_file()
+    assert not (snapshot / "replay_buffer.pkl").exists()
+    with pytest.raises(ValueError, match="replay buffer of this run is gone"):
+        run_job(replace(cfg, total_steps=300))

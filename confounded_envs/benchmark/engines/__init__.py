@@ -1,0 +1,113 @@
+"""The engines that train the protocol's SAC, and the *units* the executors run.
+
+- ``sb3``: SB3's SAC, one (env, method, seed) job a unit (``engines/sb3.py``);
+- ``batched``: the seeds of one env stacked in one process (``engines/batched/``).
+
+A unit is the list of jobs one process trains: one SB3 job, or the seeds (of one or more
+arms of one env, with equal observation sizes and settings) that one batched process
+steps in lockstep. Both engines write the same run folders, so ``summarize``, the plots
+and the executors read their runs alike. A seed's run does not depend on which seeds
+share its unit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from confounded_envs.benchmark.config import RunConfig
+from confounded_envs.benchmark.envs import env_key
+from confounded_envs.benchmark.results import run_dir
+from confounded_envs.benchmark.runner import JobContext, JobResult, prepare_job
+from confounded_envs.benchmark.snapshots import find_snapshot
+
+__all__ = ["Unit", "make_units", "run_unit", "run_job", "MAX_SEEDS_PER_PROCESS"]
+
+Unit = list[RunConfig]
+MAX_SEEDS_PER_PROCESS = 10
+# Arms that see the masked observation; 'full' sees the base task's (a larger one).
+_FULL_SIZED = ("full",)
+
+
+def _resume_step(cfg: RunConfig) -> int:
+    key = env_key(cfg.env_id, cfg.method)
+    snapshot = find_snapshot(run_dir(cfg.out, key, cfg.method, cfg.seed))
+    if snapshot is None:
+        return 0
+    return int(json.loads((snapshot / "state.json").read_text())["timesteps"])
+
+
+def _group_key(cfg: RunConfig) -> str:
+    """Jobs with equal keys may share a batched process: all settings but seed and arm."""
+    d = cfg.to_dict()
+    for k in ("seed", "method", "keep_buffers"):
+        d.pop(k)
+    d["obs"] = "full" if cfg.method in _FULL_SIZED else "masked"
+    d["resume_at"] = _resume_step(cfg)  # lockstep: a process's seeds continue from one step
+    return json.dumps(d, sort_keys=True)
+
+
+def make_units(
+    configs: Sequence[RunConfig], workers: int = 1, max_seeds: int = MAX_SEEDS_PER_PROCESS
+) -> list[Unit]:
+    """Group jobs into units: SB3 jobs alone; batched jobs by :func:`_group_key`, each
+    group split evenly so that ``workers`` processes have work, at most ``max_seeds``."""
+    units: list[Unit] = [[c] for c in configs if c.engine == "sb3"]
+    groups: dict[str, list[RunConfig]] = {}
+    for c in configs:
+        if c.engine == "batched":
+            groups.setdefault(_group_key(c), []).append(c)
+    per_group = max(1, math.ceil(workers / max(1, len(groups))))
+    for group in groups.values():
+        parts = min(len(group), max(per_group, math.ceil(len(group) / max_seeds)))
+        size = math.ceil(len(group) / parts)
+        units += [group[i : i + size] for i in range(0, len(group), size)]
+    return units
+
+
+def _close(jobs: Sequence[JobContext]) -> None:
+    for j in jobs:
+        j.close()
+
+
+def run_unit(unit: Unit, progress: str = "none") -> list[JobResult]:
+    """Train one unit; a finished run is skipped, a stopped one resumed."""
+    cfg = unit[0]
+    if cfg.engine == "sb3":
+        from confounded_envs.benchmark.engines.sb3 import run_sb3_job
+
+        assert len(unit) == 1, "an SB3 unit is one job"
+        job = prepare_job(cfg)
+        if isinstance(job, JobResult):
+            return [job]
+        try:
+            return [job.finish(run_sb3_job(job, progress))]
+        finally:
+            job.close()
+    from confounded_envs.benchmark.engines.batched.runner import engine_settings, run_batched
+
+    applied: dict[str, Any] = engine_settings(cfg.precision, cfg.sac.device)
+    results: list[JobResult] = []
+    jobs: list[JobContext] = []
+    try:
+        for c in unit:
+            job = prepare_job(c, {**applied, "seeds_in_process": [u.seed for u in unit]})
+            (results if isinstance(job, JobResult) else jobs).append(job)  # type: ignore[arg-type]
+        if jobs:
+            steps = run_batched(jobs, applied, progress)
+            results += [j.finish(steps) for j in jobs]
+        return results
+    finally:
+        _close(jobs)
+
+
+def run_job(cfg: RunConfig, progress: str = "none") -> JobResult:
+    """Train, evaluate and log one job; resume it or skip it when it was run before.
+
+    Args:
+        cfg: the job.
+        progress: ``"bar"`` (tqdm over steps), ``"log"`` (a line per evaluation) or ``"none"``.
+    """
+    return run_unit([cfg], progress)[0]

@@ -1,0 +1,163 @@
+"""The batched engine end to end on tiny budgets: run folders, independence, resume, bad input."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+import confounded_envs  # noqa: F401
+from confounded_envs.benchmark.cli import main
+from confounded_envs.benchmark.config import RunConfig, SACConfig
+from confounded_envs.benchmark.engines import make_units, run_job, run_unit
+from confounded_envs.benchmark.engines.batched.sac import BatchedSAC
+from confounded_envs.errors import UserError
+
+ENV = "ConfoundedHopper-v5-mask2"
+TINY_SAC = SACConfig(batch_size=16, net_arch=[16, 16], buffer_size=2_000, learning_starts=40)
+TINY = dict(
+    total_steps=150,
+    eval_every=50,
+    eval_episodes=2,
+    snapshot_every=50,
+    max_episode_steps=30,
+    sac=TINY_SAC,
+    engine="batched",
+)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _cfg(tmp_path, seed=0, method="none", name="runs", **kw) -> RunConfig:
+    settings = {**TINY, "sac": replace(TINY_SAC), **kw}
+    return RunConfig(ENV, method, seed, out=str(tmp_path / name), **settings)
+
+
+def _run_dir(cfg: RunConfig):
+    from pathlib import Path
+
+    env = "Hopper-v5" if cfg.method == "full" else ENV
+    return Path(cfg.out) / env / cfg.method / f"seed{cfg.seed}"
+
+
+def _files(cfg: RunConfig) -> dict[str, object]:
+    d = _run_dir(cfg)
+    out: dict[str, object] = {n: (d / n).read_text() for n in ("eval.csv", "train.csv")}
+    out.update(load_file(str(d / "snapshot" / "learner.safetensors")))
+    state = json.loads((d / "snapshot" / "state.json").read_text())
+    out["state"] = {k: v for k, v in state.items() if k != "buffer_chunks"}
+    return out
+
+
+def _assert_same(a: dict[str, object], b: dict[str, object]) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        if isinstance(a[k], torch.Tensor):
+            assert torch.equal(a[k], b[k]), k  # type: ignore[arg-type]
+        else:
+            assert a[k] == b[k], k
+
+
+def test_batched_run_writes_the_protocols_run_folder(tmp_path):
+    cfg = _cfg(tmp_path)
+    res = run_job(cfg)
+    assert res.status == "finished" and res.timesteps == 150
+    d = _run_dir(cfg)
+    evals = (d / "eval.csv").read_text().splitlines()
+    assert [line.split(",")[0] for line in evals[1:]] == ["50", "100", "150"]
+    config = json.loads((d / "config.json").read_text())
+    assert config["engine"] == "batched" and config["sac"]["policy_frequency"] == 2
+    assert config["engine_applied"]["precision_applied"] == "fp32"
+    assert "snapshot_truncation" in config["deviations"]
+    assert "residual_blocks" in config["deviations"]  # the plain MLP is a deviation
+    assert not (d / "buffer").exists()  # deleted when finished
+    assert run_job(cfg).status == "skipped"
+
+
+def test_seed_alone_and_among_others_give_identical_runs(tmp_path):
+    alone = _cfg(tmp_path, seed=3, name="alone")
+    run_unit([alone])
+    among = [_cfg(tmp_path, seed=s, name="among") for s in (0, 3, 5)]
+    among.append(_cfg(tmp_path, seed=1, method="causal", name="among"))  # other arm, same size
+    results = run_unit(among)
+    assert [r.status for r in results] == ["finished"] * 4
+    _assert_same(_files(alone), _files(among[1]))
+
+
+def test_killed_run_resumes_bit_identically(tmp_path, monkeypatch):
+    straight = _cfg(tmp_path, name="straight", keep_buffers=True)
+    run_job(straight)
+    killed = _cfg(tmp_path, name="killed", keep_buffers=True)
+    real = BatchedSAC.update
+    calls = {"n": 0}
+
+    def die_mid_way(self, batch):
+        calls["n"] += 1
+        if calls["n"] == 80:  # step 120: after the snapshot at 100
+            raise KeyboardInterrupt
+        return real(self, batch)
+
+    monkeypatch.setattr(BatchedSAC, "update", die_mid_way)
+    with pytest.raises(KeyboardInterrupt):
+        run_job(killed)
+    monkeypatch.setattr(BatchedSAC, "update", real)
+    res = run_job(killed)
+    assert res.resumed_from == 100
+    _assert_same(_files(straight), _files(killed))
+
+
+def test_extending_a_run_whose_buffer_is_gone_says_so(tmp_path):
+    cfg = _cfg(tmp_path)
+    run_job(cfg)
+    with pytest.raises(UserError, match="replay buffer of this run is gone"):
+        run_job(replace(cfg, total_steps=200))
+
+
+def test_extending_a_kept_buffer_continues(tmp_path):
+    cfg = _cfg(tmp_path, keep_buffers=True)
+    run_job(cfg)
+    res = run_job(replace(cfg, total_steps=200))
+    assert res.status == "finished" and res.resumed_from == 150 and res.timesteps == 200
+
+
+def test_changing_snapshot_every_on_resume_is_refused(tmp_path):
+    cfg = _cfg(tmp_path, keep_buffers=True)
+    run_job(cfg)
+    with pytest.raises(UserError, match="snapshot_every"):
+        run_job(replace(cfg, total_steps=200, snapshot_every=25))
+
+
+def test_units_group_seeds_by_observation_size_and_split_for_workers(tmp_path):
+    masked = [_cfg(tmp_path, seed=s) for s in range(5)]
+    full = [_cfg(tmp_path, seed=s, method="full") for s in range(2)]
+    sb3 = [_cfg(tmp_path, seed=0, engine="sb3", sac=replace(TINY_SAC))]
+    units = make_units(masked + full + sb3, workers=1)
+    assert sorted(len(u) for u in units) == [1, 2, 5]
+    units = make_units(masked, workers=2)
+    assert sorted(len(u) for u in units) == [2, 3]
+    assert sorted(len(u) for u in make_units(masked, workers=1, max_seeds=2)) == [1, 2, 2]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--engine", "batched", "--shaping", "framestack"], "framestack' runs on --engine sb3"),
+        (["--policy-frequency", "2"], "--policy-frequency 2 needs --engine batched"),
+        (["--precision", "bf16"], "--precision bf16 needs --engine batched"),
+        (["--engine", "batched", "--residual-blocks", "2", "--net-arch", "64,32"], "one hidden"),
+    ],
+)
+def test_bad_engine_settings_fail_before_training(tmp_path, capsys, argv, message):
+    code = main(["run", "--env", ENV, "--steps", "100", "--out", str(tmp_path), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())  # nothing was trained or written
