@@ -1,8 +1,9 @@
-"""The markdown of ``summarize``: the per-env, aggregate and budget tables and their cells.
+"""The markdown of ``summarize``: the per-env, aggregate, comparison and budget tables.
 
 A cell of one seed shows the value and ``(n=1)``, without the ``± 0`` or zero-width
 interval that one seed would otherwise print; other seed counts that differ from the
-table's usual one are marked ``(n=k)``.
+table's usual one are marked ``(n=k)``. Every ``±`` is the sample std over seeds
+(``ddof=1``), as the captions say.
 """
 
 from __future__ import annotations
@@ -12,10 +13,20 @@ from collections.abc import Callable
 import numpy as np
 import pandas as pd
 
+from confounded_envs.benchmark.compare import EXACT_MAX_SPLITS, MC_SPLITS, NO_TEST
 from confounded_envs.benchmark.config import DISPLAY, SummaryOptions, order_methods
-from confounded_envs.benchmark.stats import METRICS
+from confounded_envs.benchmark.stats import FINAL_SHARE, METRICS
 
-__all__ = ["to_markdown", "budget_markdown", "md_table"]
+__all__ = ["METRIC_NAMES", "to_markdown", "budget_markdown", "comparisons_markdown", "md_table"]
+
+# The compared per-seed metrics, as a caption names them.
+METRIC_NAMES = {
+    "auc": "AUC (mean evaluation return up to the budget)",
+    "final_window": f"final-window mean (last {FINAL_SHARE:.0%} of the evaluations)",
+    "best": "best return (mean of per-seed maxima of the rolling mean)",
+    "final": "final return (the last evaluation)",
+}
+STD_NOTE = "the sample std, ddof=1"
 
 # A cell's formatter: (mean over seeds, their std, or None for one seed) -> text.
 Formatter = Callable[[float, "float | None"], str]
@@ -114,22 +125,58 @@ def _window_note(per_seed: pd.DataFrame | None, window: int) -> str:
     )
 
 
+def _cap(text: str) -> str:
+    """The first letter upper case (``str.capitalize`` would lower "AUC")."""
+    return text[:1].upper() + text[1:]
+
+
+def _curve_md(per_env: pd.DataFrame) -> str:
+    """The paper's reading of the best return: one value per (env, method), no spread."""
+    methods = order_methods(per_env["method"].unique())
+    rows = []
+    for env, g in per_env.groupby("env", sort=True):
+        by = g.set_index("method")["curve_best"]
+        rows.append([env] + [_num(by[m]) if m in by.index else "-" for m in methods])
+    return md_table(["Environment"] + _names(methods), rows)
+
+
+def _more_env_tables(per_env: pd.DataFrame, window: int) -> list[str]:
+    """The AUC, final-window and paper's-reading tables (when their columns are there)."""
+    parts = []
+    if "auc_mean" in per_env:
+        parts.append(f"## {_cap(METRIC_NAMES['auc'])}\n\n" + _env_md(per_env, "auc", _pm))
+    if "final_window_mean" in per_env:
+        name = _cap(METRIC_NAMES["final_window"])
+        parts.append(f"## {name}\n\n" + _env_md(per_env, "final_window", _pm))
+    if "curve_best" in per_env:
+        parts.append(
+            "## Best return, the paper's reading\n\nThe mean over seeds of the evaluation "
+            f"returns at each step, rolling mean over {window} evaluations, then max (one "
+            "value per arm; the best-return table above averages each seed's own max).\n\n"
+            + _curve_md(per_env)
+        )
+    return parts
+
+
 def to_markdown(
     per_env: pd.DataFrame,
     agg: pd.DataFrame,
     opts: SummaryOptions,
     per_seed: pd.DataFrame | None = None,
+    comparisons: pd.DataFrame | None = None,
 ) -> str:
     """The tables of ``summarize``; ``per_seed`` (its ``n_evals``) lets the caption say
-    when runs are shorter than the smoothing window."""
+    when runs are shorter than the smoothing window; ``comparisons`` (from
+    :func:`~confounded_envs.benchmark.compare.compare_arms`) adds their section last."""
     w, pct = opts.window, int(round(opts.confidence * 100))
     upto = f" Evaluations up to step {opts.max_steps:,}." if opts.max_steps else ""
     parts = [
         f"## Best evaluation return\n\nRolling mean over {w} evaluations, then max; "
-        f"mean ± std over seeds.{upto}{_window_note(per_seed, w)}\n\n"
+        f"mean ± std over seeds ({STD_NOTE}).{upto}{_window_note(per_seed, w)}\n\n"
         + _env_md(per_env, "best", _pm),
         "## Final evaluation return\n\n" + _env_md(per_env, "final", _pm),
         "## Steps to the best evaluation\n\n" + _env_md(per_env, "steps_to_best", _steps),
+        *_more_env_tables(per_env, w),
     ]
     titles = {
         "norm_best": f"Best return normalised by the {opts.baseline!r} baseline",
@@ -147,6 +194,8 @@ def to_markdown(
             f"## {titles.get(kind, kind)}\n\nMean, median (of per-env means) and "
             f"IQM over envs and seeds{ci_note}.\n\n" + _agg_md(agg, kind, opts.ci)
         )
+    if comparisons is not None and not comparisons.empty:
+        parts.append(comparisons_markdown(comparisons, opts))
     return "\n\n".join(parts) + "\n"
 
 
@@ -197,3 +246,67 @@ def budget_markdown(trend: pd.DataFrame, opts: SummaryOptions) -> str:
     return "## Budget trend\n\nThe runs scored as they were at each budget " + (
         "(evaluations up to that step).\n\n" + "\n\n".join(parts)
     )
+
+
+def _p(x: float) -> str:
+    """A p-value: 3 decimals, or the power of ten below 0.001."""
+    if x is None or not np.isfinite(x):
+        return "-"
+    return f"{x:.3f}" if x >= 0.001 else f"{x:.1e}"
+
+
+def _comparison_row(r: pd.Series) -> list[str]:
+    """One comparison's cells; point values and "no test possible" below 2 seeds an arm."""
+    name = f"{DISPLAY.get(r['arm'], r['arm'])} − {DISPLAY.get(r['vs'], r['vs'])}"
+    cells = [name, f"{r['n_a']} vs {r['n_b']}"]
+    if r["note"] == NO_TEST:
+        return cells + [_num(r["diff"]), NO_TEST, "-", "-", f"{r['poi']:.2f}", "-"]
+    diff = f"{_num(r['diff'])} [{_num(r['diff_lo'], r['diff'])}, {_num(r['diff_hi'], r['diff'])}]"
+    welch = (
+        "-"
+        if not np.isfinite(r["welch_t"])
+        else (f"{r['welch_t']:.2f} ({r['welch_df']:.1f}), {_p(r['welch_p'])}")
+    )
+    how = "exact" if r["perm_exact"] else "MC"
+    perm = f"{_p(r['perm_p_greater'])} / {_p(r['perm_p_two'])} ({how})"
+    return cells + [
+        diff,
+        welch,
+        perm,
+        _ci_cell(r["poi"], r["poi_lo"], r["poi_hi"], True),
+        _p(r["holm_p"]),
+    ]
+
+
+def comparisons_markdown(comparisons: pd.DataFrame, opts: SummaryOptions) -> str:
+    """The "Comparisons" section from :func:`~confounded_envs.benchmark.compare.compare_arms`."""
+    if comparisons.empty:
+        return ""
+    pct = int(round(opts.confidence * 100))
+    poi_ci = f"its {pct}% stratified-bootstrap CI from rliable" if opts.ci else "no CI (--no-ci)"
+    head = (
+        "## Comparisons between arms\n\n"
+        f"Per seed: {', '.join(METRIC_NAMES[m] for m in comparisons['metric'].unique())}. "
+        f"Difference of the arms' means with a {pct}% percentile bootstrap CI ({opts.reps} "
+        "reps, each arm's seeds resampled independently); Welch's t (df), two-sided p; the "
+        "permutation p of the difference of means, one-sided (arm above the other) / "
+        f"two-sided, exact over every split of the pooled seeds up to {EXACT_MAX_SPLITS:,} "
+        f"splits, else Monte Carlo (MC) over {MC_SPLITS:,} random splits; the probability of "
+        f"improvement P(arm > other) with {poi_ci}; Holm's adjustment of the two-sided "
+        "permutation p over the comparisons of each table. An arm with fewer than 2 seeds: "
+        f"point values, {NO_TEST!r}."
+    )
+    header = [
+        "Comparison",
+        "Seeds",
+        "Difference [CI]",
+        "Welch t (df), p",
+        "Permutation p (one-sided / two-sided)",
+        "P(improvement) [CI]",
+        "Holm p",
+    ]
+    parts = [head]
+    for (env, metric), g in comparisons.groupby(["env", "metric"], sort=False):
+        rows = [_comparison_row(r) for _, r in g.iterrows()]
+        parts.append(f"{env}, {METRIC_NAMES.get(metric, metric)}:\n\n" + md_table(header, rows))
+    return "\n\n".join(parts)

@@ -5,9 +5,14 @@ Per (env, method, seed), from the evaluation mean returns:
 - **best**: smoothed by a rolling mean over ``window`` evaluations (only full windows;
   the whole run when it has fewer), then the max;
 - **final**: the mean return of the last evaluation;
-- **steps to best**: the timesteps at the end of the best window.
+- **steps to best**: the timesteps at the end of the best window;
+- **auc**: the mean of all its evaluations (the area under the learning curve, per
+  evaluation; the caller cuts the runs at the budget first);
+- **final_window**: the mean of the last ``ceil(10%)`` of its evaluations (at least one).
 
-Per (env, method): mean +- std over seeds (population std, ``ddof=0``). Across envs,
+Per (env, method): mean +- std over seeds (sample std, ``ddof=1``; NaN for one seed),
+and the paper's reading of the best return, :func:`curve_best`: the max of the
+seed-mean curve smoothed the same way (a per-arm number, not a per-seed one). Across envs,
 per method: mean, median and IQM of a normalised score with stratified-bootstrap CIs
 from rliable; the median is that of per-env means and the IQM that of all (env, seed)
 scores, as in rliable.
@@ -15,6 +20,7 @@ scores, as in rliable.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from typing import Any
@@ -31,7 +37,9 @@ __all__ = [
     "RLIABLE_MISSING",
     "aggregate",
     "budget_trend",
+    "curve_best",
     "env_table",
+    "final_window",
     "place_full_runs",
     "seed_stats",
 ]
@@ -41,18 +49,39 @@ RLIABLE_MISSING = (
     "(or pass --no-ci for point estimates only)"
 )
 METRICS = ("mean", "median", "iqm")
+# The share of a run's last evaluations that make its final-window mean.
+FINAL_SHARE = 0.1
 
 
 # -- per seed and per env ----------------------------------------------------------------
+def final_window(returns: np.ndarray, share: float = FINAL_SHARE) -> float:
+    """The mean of the last ``ceil(share * n)`` evaluations (at least one).
+
+    ``ceil`` of an exact decimal product can land one above it in floating point
+    (``0.1 * 30`` is ``3.0000000000000004``), so the count is rounded first.
+    """
+    n = len(returns)
+    k = max(1, math.ceil(round(share * n, 9)))
+    return float(np.mean(returns[n - k :]))
+
+
+def _smoothed(r: np.ndarray, window: int) -> np.ndarray:
+    """Rolling mean over ``window`` evaluations (full windows only; NaN before the
+    first), or over all of them when there are fewer."""
+    w = min(window, len(r))
+    return np.asarray(pd.Series(r).rolling(w, min_periods=w).mean().to_numpy())
+
+
 def _one_seed(df: pd.DataFrame, window: int) -> dict[str, Any]:
     r = df["mean_return"].to_numpy(dtype=np.float64)
-    w = min(window, len(r))
-    smooth = pd.Series(r).rolling(w, min_periods=w).mean().to_numpy()
+    smooth = _smoothed(r, window)
     i = int(np.nanargmax(smooth))
     return {
         "best": float(smooth[i]),
         "final": float(r[-1]),
         "steps_to_best": int(df["timesteps"].iloc[i]),
+        "auc": float(r.mean()),
+        "final_window": final_window(r),
         "n_evals": len(r),
         "last_timesteps": int(df["timesteps"].iloc[-1]),
     }
@@ -82,14 +111,40 @@ def seed_stats(evals: pd.DataFrame, window: int = 10) -> pd.DataFrame:
 def env_table(
     stats: pd.DataFrame, columns: Sequence[str] = ("best", "final", "steps_to_best")
 ) -> pd.DataFrame:
-    """Mean and std over seeds of each column, per (env, method)."""
+    """Mean and sample std (``ddof=1``; NaN for one seed) over seeds of each column,
+    per (env, method)."""
     g = stats.groupby(["env", "method"])
     out = g.size().rename("n_seeds").to_frame()
     for col in columns:
         if col in stats:
             out[f"{col}_mean"] = g[col].mean()
-            out[f"{col}_std"] = g[col].std(ddof=0)
+            out[f"{col}_std"] = g[col].std(ddof=1)
     return out.reset_index()
+
+
+def curve_best(evals: pd.DataFrame, window: int = 10) -> pd.DataFrame:
+    """The paper's reading of the best return, per (env, method): the mean over seeds
+    of the evaluation returns at each step (over the seeds that reached it), smoothed
+    as :func:`seed_stats` smooths one run, then its max.
+
+    Columns: env, method, curve_best, curve_best_steps (the step ending the best window).
+    Unlike the mean of per-seed maxima, the seeds' peaks must coincide to count: with
+    the same evaluation steps in every seed, this is never above that mean.
+    """
+    rows = []
+    for (env, method), runs in place_full_runs(evals).groupby(["env", "method"], sort=True):
+        curve = runs.groupby("timesteps")["mean_return"].mean().sort_index()
+        smooth = _smoothed(curve.to_numpy(dtype=np.float64), window)
+        i = int(np.nanargmax(smooth))
+        rows.append(
+            {
+                "env": env,
+                "method": method,
+                "curve_best": float(smooth[i]),
+                "curve_best_steps": int(curve.index[i]),
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 # -- across envs -------------------------------------------------------------------------

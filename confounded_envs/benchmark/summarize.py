@@ -7,7 +7,10 @@ per-env means, aggregates and CIs), :mod:`~confounded_envs.benchmark.refscores`
 importable from here too.
 
 Scores, in short: per seed the best (max of a rolling mean over ``window``
-evaluations), final and steps-to-best; per (env, method) mean +- std over seeds;
+evaluations), final, steps-to-best, AUC and final-window mean; per (env, method)
+mean +- sample std (``ddof=1``) over seeds and the paper's best (max of the seed-mean
+curve); between arms (:mod:`~confounded_envs.benchmark.compare`) the difference with
+its bootstrap CI, Welch's t, the permutation p and the probability of improvement;
 across envs, per method, mean / median / IQM of ``score / mean baseline score`` of
 the env with stratified-bootstrap CIs from rliable, and with reference scores the
 D4RL-style score ``100 * (R - ref_min) / (ref_max - ref_min)``. ``full`` runs live
@@ -23,6 +26,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from confounded_envs.benchmark.compare import compare_arms
 from confounded_envs.benchmark.config import DISPLAY, METHOD_ORDER, SummaryOptions, order_methods
 from confounded_envs.benchmark.markdown import budget_markdown, to_markdown
 from confounded_envs.benchmark.refscores import load_ref_scores, normalise, ref_scores_from_minari
@@ -32,6 +36,7 @@ from confounded_envs.benchmark.stats import (
     RLIABLE_MISSING,
     aggregate,
     budget_trend,
+    curve_best,
     env_table,
     place_full_runs,
     seed_stats,
@@ -61,6 +66,18 @@ __all__ = [
 ]
 
 
+# The per-seed columns averaged per (env, method), in the per_env table's order.
+_SCORE_COLUMNS = (
+    "best",
+    "final",
+    "steps_to_best",
+    "auc",
+    "final_window",
+    "d4rl_best",
+    "d4rl_final",
+)
+
+
 @dataclass
 class Summary:
     """The tables ``summarize`` writes, as DataFrames, and the markdown it prints."""
@@ -71,6 +88,7 @@ class Summary:
     evals: pd.DataFrame
     markdown: str
     files: list[Path] = field(default_factory=list)
+    comparisons: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def _load_one(path: Path) -> pd.DataFrame:
@@ -139,16 +157,18 @@ def summarize(
         if evals.empty:
             raise UserError(f"no evaluation at or before --max-steps {opts.max_steps}")
     stats = normalise(seed_stats(evals, opts.window), opts.baseline, opts.ref_scores)
-    score_cols = [
-        c for c in ("best", "final", "steps_to_best", "d4rl_best", "d4rl_final") if c in stats
-    ]
-    per_env = env_table(stats, score_cols)
+    per_env = env_table(stats, [c for c in _SCORE_COLUMNS if c in stats])
+    per_env = per_env.merge(curve_best(evals, opts.window), on=["env", "method"], how="left")
     agg = aggregate(stats, opts)
-    md = to_markdown(per_env, agg, opts, stats)
+    comparisons = compare_arms(stats, opts)
+    md = to_markdown(per_env, agg, opts, stats, comparisons)
     files = [out / "summary.md", out / "per_seed.csv", out / "per_env.csv", out / "aggregates.csv"]
     stats.to_csv(files[1], index=False, quoting=csv.QUOTE_MINIMAL)
     per_env.to_csv(files[2], index=False)
     agg.to_csv(files[3], index=False)
+    if not comparisons.empty:
+        files.append(out / "comparisons.csv")
+        comparisons.to_csv(files[-1], index=False)
     if opts.budgets:
         trend = budget_trend(evals, opts)
         if not trend.empty:
@@ -157,9 +177,14 @@ def summarize(
             trend.to_csv(files[-1], index=False)
     files[0].write_text(md)
     if plots:
-        from confounded_envs.benchmark.plots import plot_aggregates, plot_learning_curves
+        from confounded_envs.benchmark.plots import (
+            plot_aggregates,
+            plot_learning_curves,
+            plot_profiles,
+        )
 
         files += plot_learning_curves(evals, out)
+        files += plot_profiles(stats, out)
         if not agg.empty:
             files.append(plot_aggregates(agg, out / "aggregates.png", baseline=opts.baseline))
-    return Summary(stats, per_env, agg, evals, md, files)
+    return Summary(stats, per_env, agg, evals, md, files, comparisons)

@@ -59,7 +59,8 @@ def test_means_and_normalised_aggregates(tree):
     s = summarize(tree, opts=FAST, plots=False)
     env = s.per_env.set_index(["env", "method"])
     assert env.at[(HOP, "causal"), "best_mean"] == pytest.approx(250.0)
-    assert env.at[(HOP, "causal"), "best_std"] == pytest.approx(np.std([100, 200, 300, 400]))
+    # The sample std (ddof=1): sqrt((150^2 + 50^2 + 50^2 + 150^2) / 3).
+    assert env.at[(HOP, "causal"), "best_std"] == pytest.approx(np.sqrt(50_000 / 3))
     assert env.at[(HOP, "causal"), "final_mean"] == pytest.approx(250.0)
     assert env.at[(WALK, "none"), "best_mean"] == pytest.approx(10.0)
     # The full-state runs of Hopper-v5 appear in the row of its confounded env only.
@@ -115,13 +116,13 @@ def test_budget_trend_scores_the_runs_at_each_budget(tmp_path):
     trend = pd.read_csv(tmp_path / "budgets.csv").set_index(["budget", "method"])
     # Budget 200: baseline best 200; causal 200 and 400 -> normalised 1 and 2, mean 1.5.
     assert trend.at[(200, "none"), "best_mean"] == 200.0
-    assert trend.at[(200, "causal"), "best_std"] == pytest.approx(100.0)
+    assert trend.at[(200, "causal"), "best_std"] == pytest.approx(100.0 * np.sqrt(2))  # ddof=1
     assert trend.at[(200, "causal"), "norm_mean"] == pytest.approx(1.5)
     # Budget 400: baseline best 400 -> causal 0.5 and 1, mean 0.75.
     assert trend.at[(400, "causal"), "norm_mean"] == pytest.approx(0.75)
     assert trend.at[(400, "none"), "norm_mean"] == pytest.approx(1.0)
     assert 50 not in trend.index.get_level_values("budget")  # no evaluation by then
-    assert "## Budget trend" in s.markdown and "| 400 | 400 ± 0 | 300 ± 100 |" in s.markdown
+    assert "## Budget trend" in s.markdown and "| 400 | 400 ± 0 | 300 ± 141 |" in s.markdown
     assert "| 200 | 1.00 | 1.50 |" in s.markdown
 
 
@@ -191,7 +192,7 @@ def test_cli_writes_tables_and_plots_and_includes_other_algorithms(tree, capsys)
     _write(tree, HOP, "my_algo", 0, [50.0, 150.0])  # brought by a user via ResultWriter
     assert main(["summarize", str(tree), "--reps", "200", "--budgets", "200,300"]) == 0
     out = capsys.readouterr().out
-    assert "250 ± 112" in out and "my_algo" in out and "Causal PBRS" in out
+    assert "250 ± 129" in out and "my_algo" in out and "Causal PBRS" in out
     assert "## Budget trend" in out
     for name in (
         "summary.md",
@@ -214,8 +215,8 @@ def test_one_seed_cells_say_n_1_instead_of_a_zero_spread(tmp_path):
     _write(tmp_path, HOP, "causal", 0, [400.0, 400.0])  # one seed
     s = summarize(tmp_path, opts=SummaryOptions(reps=200, budgets=(200,)), plots=False)
     md = s.markdown
-    assert f"| {HOP} | 200 ± 100 | 400 (n=1) |" in md  # best and final tables
-    assert "| 200 | 200 ± 100 | 400 (n=1) |" in md  # budget trend
+    assert f"| {HOP} | 200 ± 141 | 400 (n=1) |" in md  # best and final tables (ddof=1)
+    assert "| 200 | 200 ± 141 | 400 (n=1) |" in md  # budget trend
     assert "400 ± 0" not in md and "(n=2)" not in md  # 2 seeds: the usual count, unmarked
     causal = _agg(s, "norm_best", "causal")
     assert causal["mean"] == pytest.approx(2.0)
@@ -229,7 +230,8 @@ def test_one_seed_per_env_across_envs_gives_no_interval(tmp_path):
         _write(tmp_path, env, "causal", 0, [20.0])
     s = summarize(tmp_path, opts=SummaryOptions(reps=200), plots=False)
     assert "| Mean | 1.00 (n=1 per env) | 2.00 (n=1 per env) |" in s.markdown
-    assert "[" not in s.markdown.split("## Best return normalised")[1]
+    aggregates = s.markdown.split("## Best return normalised")[1].split("## Comparisons")[0]
+    assert "[" not in aggregates
 
 
 def test_the_caption_says_when_runs_are_shorter_than_the_window(tmp_path):
