@@ -247,6 +247,13 @@ def _add_summarize(sub: argparse._SubParsersAction) -> None:
         help="JSON: env ID or base task -> {min, max}, for D4RL-normalised scores",
     )
     p.add_argument(
+        "--plan",
+        default=None,
+        metavar="FILE",
+        help="a pre-registered plan (YAML, docs/benchmark.md): its comparison and verdict "
+        "first, everything else labelled exploratory; runs that do not match it exit 2",
+    )
+    p.add_argument(
         "--ref-minari",
         action="append",
         default=[],
@@ -341,7 +348,7 @@ def _cmd_summarize(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         budgets=args.budgets,
     )
-    summary = sm.summarize(args.run_dirs, args.out, opts, plots=not args.no_plots)
+    summary = sm.summarize(args.run_dirs, args.out, opts, plots=not args.no_plots, plan=args.plan)
     print(summary.markdown)
     print("wrote " + json.dumps([str(f) for f in summary.files]), file=sys.stderr)
     return 0

@@ -21,14 +21,16 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
 from confounded_envs.benchmark.compare import compare_arms
 from confounded_envs.benchmark.config import DISPLAY, METHOD_ORDER, SummaryOptions, order_methods
 from confounded_envs.benchmark.markdown import budget_markdown, to_markdown
+from confounded_envs.benchmark.prereg import Plan, load_plan
 from confounded_envs.benchmark.refscores import load_ref_scores, normalise, ref_scores_from_minari
 from confounded_envs.benchmark.results import EVAL_FILE, read_result_csv
 from confounded_envs.benchmark.stats import (
@@ -89,6 +91,7 @@ class Summary:
     markdown: str
     files: list[Path] = field(default_factory=list)
     comparisons: pd.DataFrame = field(default_factory=pd.DataFrame)
+    plan: Any = None  # the PlanResult of --plan (confounded_envs.benchmark.verdict)
 
 
 def _load_one(path: Path) -> pd.DataFrame:
@@ -137,19 +140,51 @@ def load_evals(run_dirs: str | Path | Sequence[str | Path]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+def _apply_plan(plan: str | Path | Plan, evals: pd.DataFrame, opts: SummaryOptions) -> Any:
+    """The plan's result and options cut at its budget (unless --max-steps says otherwise)."""
+    from confounded_envs.benchmark.verdict import apply_plan
+
+    plan = plan if isinstance(plan, Plan) else load_plan(plan)
+    result = apply_plan(plan, evals, opts)
+    if opts.max_steps is None:
+        opts = replace(opts, max_steps=plan.budget_steps)
+    return result, opts
+
+
+def _exploratory(md: str) -> str:
+    """Label every section of the tables as exploratory (the plan's come first)."""
+    body = md.replace("\n## ", "\n## Exploratory: ")
+    body = "## Exploratory: " + body.removeprefix("## ") if body.startswith("## ") else body
+    return (
+        "# Exploratory (not pre-registered)\n\nEverything below is exploratory: comparisons "
+        "and metrics the plan does not name, and the plan's own at other looks.\n\n" + body
+    )
+
+
 def summarize(
     run_dirs: str | Path | Sequence[str | Path],
     out: str | Path | None = None,
     opts: SummaryOptions | None = None,
     plots: bool = True,
+    plan: str | Path | Plan | None = None,
 ) -> Summary:
     """Compute every table, write them (markdown + CSV, and PNG plots) to ``out``.
 
-    ``out`` defaults to the first run dir.
+    ``out`` defaults to the first run dir. With a ``plan`` (a plan file or a loaded
+    :class:`~confounded_envs.benchmark.prereg.Plan`) the pre-registered analysis comes
+    first and everything else is labelled exploratory; the tables are cut at the plan's
+    budget unless ``opts.max_steps`` is set.
+
+    Raises:
+        UserError: a damaged or missing results tree; a plan file with a mistake (its
+            line), or runs that do not match the plan (what is missing).
     """
     opts = opts or SummaryOptions()
     roots = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
     evals = load_evals(roots)
+    result = None
+    if plan is not None:
+        result, opts = _apply_plan(plan, evals, opts)
     out = Path(out or roots[0])
     out.mkdir(parents=True, exist_ok=True)
     if opts.max_steps is not None:
@@ -175,6 +210,12 @@ def summarize(
             md += "\n" + budget_markdown(trend, opts) + "\n"
             files.append(out / "budgets.csv")
             trend.to_csv(files[-1], index=False)
+    if result is not None:
+        from confounded_envs.benchmark.verdict import plan_markdown
+
+        md = plan_markdown(result, opts) + "\n" + _exploratory(md)
+        files.append(out / "plan_looks.csv")
+        pd.DataFrame([vars(lk) for lk in result.looks]).to_csv(files[-1], index=False)
     files[0].write_text(md)
     if plots:
         from confounded_envs.benchmark.plots import (
@@ -187,4 +228,4 @@ def summarize(
         files += plot_profiles(stats, out)
         if not agg.empty:
             files.append(plot_aggregates(agg, out / "aggregates.png", baseline=opts.baseline))
-    return Summary(stats, per_env, agg, evals, md, files, comparisons)
+    return Summary(stats, per_env, agg, evals, md, files, comparisons, result)

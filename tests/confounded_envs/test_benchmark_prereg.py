@@ -1,0 +1,206 @@
+"""``summarize --plan``: plan files, their checks, and the plan's verdict on hand-made runs."""
+
+from __future__ import annotations
+
+import textwrap
+
+import pytest
+from scipy.stats import norm
+
+from confounded_envs.benchmark import ResultWriter
+from confounded_envs.benchmark.cli import main
+from confounded_envs.benchmark.prereg import load_plan, seed_list
+from confounded_envs.benchmark.summarize import SummaryOptions, summarize
+from confounded_envs.errors import UserError
+
+HOP = "ConfoundedHopper-v5-mask2"
+OPTS = SummaryOptions(ci=False, reps=200)
+
+
+def _run(root, method, seed, value, steps=1000, every=100):
+    """A run of constant return ``value``: every per-seed metric is ``value``."""
+    w = ResultWriter(root, "Hopper-v5" if method == "full" else HOP, method, seed)
+    for t in range(every, steps + 1, every):
+        w.write_eval(t, [value, value])
+
+
+def _runs(root, method, values, first_seed=0):
+    for i, v in enumerate(values):
+        _run(root, method, first_seed + i, float(v))
+
+
+def _plan(tmp_path, body, name="plan.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(body))
+    return path
+
+
+ONE_LOOK = """\
+    name: test
+    env: ConfoundedHopper-v5-mask2
+    budget_steps: 1000
+    eval_every: 100
+    arms: {none: 3, causal: 3, trex: 3}
+    primary: {comparison: causal - none, metric: final_window, alternative: greater, alpha: 0.05}
+    secondary:
+      alpha: 0.05
+      comparisons: [trex - none, causal - trex]
+    notes: free text the analysis does not read
+"""
+
+
+def test_one_look_verdict_comes_first_and_the_rest_is_exploratory(tmp_path):
+    runs = tmp_path / "runs"
+    _runs(runs, "none", [10, 20, 30])
+    _runs(runs, "causal", [40, 50, 60])
+    _runs(runs, "trex", [40, 50, 60])
+    s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, ONE_LOOK))
+    (look,) = s.plan.looks
+    # 3 vs 3: 20 splits, the observed one the largest: p = 1/20, at the fixed-sample
+    # level 1 - Phi(1.645) = 0.05.
+    assert look.p == pytest.approx(0.05) and look.exact
+    assert look.boundary == pytest.approx(norm.ppf(0.95)) and look.nominal == pytest.approx(0.05)
+    assert look.diff == 30.0 and s.plan.verdict == "final: significant"
+    sec = s.plan.secondary.set_index("comparison")
+    # causal - trex: pooled 40, 50, 60 twice; a split's difference >= 0 iff its sum >= 150;
+    # by symmetry p = (1 + P(sum = 150)) / 2, and 8 of the 20 splits sum to 150: p = 0.7.
+    assert sec.at["trex - none", "p"] == pytest.approx(0.05)
+    assert sec.at["causal - trex", "p"] == pytest.approx(0.7)
+    # Holm: 2 x 0.05 = 0.1, then max(0.1, 0.7).
+    assert sec["holm_p"].tolist() == pytest.approx([0.1, 0.7])
+    assert sec["result"].tolist() == ["not significant", "not significant"]
+    md = s.markdown
+    assert md.startswith("## Pre-registered analysis: test")
+    assert md.index("**Verdict of the plan: final: significant.**") < md.index("# Exploratory")
+    assert "## Exploratory: Best evaluation return" in md and "\n## Best evaluation" not in md
+    assert (runs / "plan_looks.csv").is_file()
+
+
+TWO_STAGES = """\
+    name: seq
+    env: ConfoundedHopper-v5-mask2
+    budget_steps: 1000
+    eval_every: 100
+    arms: {none: 12, causal: 12}
+    primary: {comparison: causal - none, metric: auc, alternative: greater, alpha: 0.025}
+    design:
+      boundaries: obrien-fleming
+      stages:
+        - {none: 6, causal: 6}
+        - {none: 12, causal: 12}
+"""
+
+
+def test_stage_one_boundary_stops_for_an_effect(tmp_path):
+    runs = tmp_path / "runs"
+    _runs(runs, "none", range(6))
+    _runs(runs, "causal", range(10, 16))
+    s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, TWO_STAGES))
+    (look,) = s.plan.looks
+    # t = 0.5 at one-sided 0.025: z = 2.963, nominal 0.00152; 6 vs 6 separated: p = 1/924.
+    assert look.information == pytest.approx(0.5)
+    assert look.boundary == pytest.approx(2.963, abs=1e-3)
+    assert look.nominal == pytest.approx(norm.sf(look.boundary))
+    assert look.p == pytest.approx(1 / 924)
+    assert s.plan.verdict == "stop: effect" and not s.plan.waiting
+
+
+def test_stage_one_continues_and_says_what_stage_two_lacks(tmp_path):
+    runs = tmp_path / "runs"
+    # Causal holds the top 6 of 21..32 but 27 (a none seed) for 26: of the 924 splits only
+    # that one and the top 6 reach its sum (a sum one below the top needs 27 -> 26).
+    _runs(runs, "none", [21, 22, 23, 24, 25, 27])
+    _runs(runs, "causal", [26, 28, 29, 30, 31, 32])
+    plan = _plan(tmp_path, TWO_STAGES)
+    s = summarize(runs, opts=OPTS, plots=False, plan=plan)
+    assert s.plan.looks[0].p == pytest.approx(2 / 924)  # above the nominal 0.00152
+    assert s.plan.verdict == "continue to stage 2"
+    assert s.plan.waiting == ["none: seeds 6-11 have no runs", "causal: seeds 6-11 have no runs"]
+    assert "Stage 2 still lacks: none: seeds 6-11 have no runs" in s.markdown
+    # Stage 2 arrives, below and above everything: still one swap, now 2 of C(24, 12) =
+    # 2,704,156 splits, past the exact limit, so Monte Carlo: p = (1 + hits) / 200,001.
+    _runs(runs, "none", range(10, 16), first_seed=6)
+    _runs(runs, "causal", range(100, 106), first_seed=6)
+    s2 = summarize(runs, opts=OPTS, plots=False, plan=plan)
+    assert [lk.verdict for lk in s2.plan.looks] == ["continue to stage 2", "final: significant"]
+    final = s2.plan.looks[1]
+    assert final.boundary == pytest.approx(1.969, abs=1e-3) and not final.exact
+    assert final.p < 5 / 200_001
+
+
+def test_futility_rules_stop_at_the_interim_look(tmp_path):
+    runs = tmp_path / "runs"
+    _runs(runs, "none", range(10, 16))
+    _runs(runs, "causal", range(6))  # causal below none: past the boundary the other way
+    opposite = TWO_STAGES + "      futility: opposite\n"
+    s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, opposite))
+    assert s.plan.looks[0].p == pytest.approx(1.0)
+    assert s.plan.verdict == "stop: futility/no effect"
+    above = TWO_STAGES + "      futility: {p_above: 0.5}\n"
+    s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, above, "above.yaml"))
+    assert s.plan.verdict == "stop: futility/no effect"
+
+
+def test_runs_that_do_not_match_the_plan_are_listed_and_exit_2(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    _runs(runs, "none", [10])
+    _runs(runs, "causal", [40, 50])
+    _run(runs, "causal", 2, 60.0, steps=500)
+    plan = _plan(tmp_path, ONE_LOOK)
+    with pytest.raises(UserError) as e:
+        summarize(runs, opts=OPTS, plots=False, plan=plan)
+    msg = str(e.value)
+    assert msg.startswith(f"{plan}: the runs on disk do not match the plan")
+    assert "none: seeds 1, 2 have no runs" in msg
+    assert "causal seed 2: at 500 of 1,000 steps" in msg
+    assert "trex: no runs (seeds 0-2)" in msg
+    assert main(["summarize", str(runs), "--plan", str(plan), "--no-ci", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and "trex: no runs" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_run_off_the_plans_cadence_is_a_mismatch(tmp_path):
+    runs = tmp_path / "runs"
+    for method, values in (("none", [1, 2, 3]), ("causal", [4, 5, 6]), ("trex", [1, 2, 3])):
+        _runs(runs, method, values)
+    ResultWriter(runs, HOP, "trex", 3).write_eval(50, [1.0])  # not a plan seed: ignored
+    _run(runs, "none", 5, 1.0, every=50)  # idem
+    plan_text = ONE_LOOK.replace("eval_every: 100", "eval_every: 200")
+    with pytest.raises(UserError, match="none seed 0: its evaluations are not every 200 steps"):
+        summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, plan_text))
+
+
+@pytest.mark.parametrize(
+    "edit, line, message",
+    [
+        (("arms: {", "arms: {bogus: 2, "), 5, "unknown key 'bogus' in arms"),
+        (("causal - none", "causal - cql"), 6, "'cql' is not one of the plan's arms"),
+        (("trex - none", "mystery - none"), 9, "unknown arm 'mystery'"),
+        (("notes:", "colour:"), 10, "unknown key 'colour' in a plan"),
+        (("eval_every: 100", "eval_every: [100"), 5, "not valid YAML"),
+        (("eval_every: 100", "eval_every: 100\n    env: X"), 5, "'env' appears twice"),
+        (("metric: final_window", "metric: median"), 6, "metric must be one of"),
+        (("alpha: 0.05}", "alpha: 5}"), 6, "alpha must be a number in (0, 1)"),
+        (("causal: 3,", "causal: [1, 1],"), 5, "seeds of 'causal' must be a count"),
+    ],
+)
+def test_plan_file_mistakes_name_the_file_and_line(tmp_path, edit, line, message):
+    path = _plan(tmp_path, ONE_LOOK.replace(*edit))
+    with pytest.raises(UserError) as e:
+        load_plan(path)
+    assert str(e.value).startswith(f"{path}, line {line}: ")
+    assert message in str(e.value)
+
+
+def test_design_stages_must_add_up_to_the_arms(tmp_path):
+    bad = TWO_STAGES.replace("- {none: 12, causal: 12}", "- {none: 12, causal: 10}")
+    with pytest.raises(UserError, match="the last stage's seeds must be those of 'arms'"):
+        load_plan(_plan(tmp_path, bad))
+    flat = TWO_STAGES.replace("- {none: 12, causal: 12}", "- {none: 6, causal: 6}")
+    flat = flat.replace("arms: {none: 12, causal: 12}", "arms: {none: 6, causal: 6}")
+    with pytest.raises(UserError, match="every stage must add seeds"):
+        load_plan(_plan(tmp_path, flat, "flat.yaml"))
+    plan = load_plan(_plan(tmp_path, TWO_STAGES, "good.yaml"))
+    assert plan.stages[0] == {"none": tuple(range(6)), "causal": tuple(range(6))}
+    assert plan.information().tolist() == pytest.approx([0.5, 1.0])
+    assert seed_list([0, 1, 2, 5, 7, 8]) == "0-2, 5, 7, 8"
