@@ -26,7 +26,15 @@ from confounded_envs.benchmark.sequential import BOUNDARIES
 from confounded_envs.benchmark.stats import place_full_runs
 from confounded_envs.errors import UserError, is_int, is_number
 
-__all__ = ["ALTERNATIVES", "Comparison", "Plan", "load_plan", "missing_runs", "seed_list"]
+__all__ = [
+    "ALTERNATIVES",
+    "Comparison",
+    "Plan",
+    "load_plan",
+    "missing_runs",
+    "run_gaps",
+    "seed_list",
+]
 
 ALTERNATIVES = ("greater", "less", "two-sided")
 FUTILITY = ("opposite",)  # or a mapping {p_above: P}
@@ -365,32 +373,42 @@ def _seed_text(seeds: dict[str, tuple[int, ...]]) -> str:
     return "; ".join(f"{a}: {seed_list(s)}" for a, s in seeds.items())
 
 
-def missing_runs(plan: Plan, evals: pd.DataFrame, stage: int) -> list[str]:
-    """What the runs on disk lack for look ``stage`` (0-based): one item per arm or run.
+def run_gaps(
+    label: str, runs: pd.DataFrame, seeds: tuple[int, ...], budget: int, every: int
+) -> list[str]:
+    """What the runs of one arm lack: seeds without a run, runs short of ``budget``, runs
+    whose evaluations are not at every ``every`` steps up to it. ``runs``: seed and
+    timesteps of all the arm's evaluations (not cut at the budget: the last step shows
+    how far a run is)."""
+    have = set(runs["seed"])
+    absent = [s for s in seeds if s not in have]
+    if len(absent) == len(seeds):
+        return [f"{label}: no runs (seeds {seed_list(seeds)})"]
+    problems = []
+    if absent:
+        many = len(absent) > 1
+        lack = f"seeds {seed_list(absent)} have no runs" if many else f"seed {absent[0]} has no run"
+        problems.append(f"{label}: {lack}")
+    expected = np.arange(every, budget + 1, every)
+    for seed in sorted(set(seeds) - set(absent)):
+        steps = runs.loc[runs["seed"] == seed, "timesteps"].to_numpy()
+        if steps.max() < budget:
+            problems.append(f"{label} seed {seed}: at {steps.max():,} of {budget:,} steps")
+        elif not np.array_equal(steps[steps <= budget], expected):
+            problems.append(
+                f"{label} seed {seed}: its evaluations are not every {every:,} steps up to "
+                f"{budget:,}"
+            )
+    return problems
 
-    ``evals`` are all evaluations, not cut at the budget (a run's last step shows how far
-    it is). A run must reach the budget with evaluations at every ``eval_every`` steps.
-    """
+
+def missing_runs(plan: Plan, evals: pd.DataFrame, stage: int) -> list[str]:
+    """What the runs on disk lack for look ``stage`` (0-based): one item per arm or run
+    (see :func:`run_gaps`); ``evals`` are all evaluations, not cut at the budget."""
     mine = place_full_runs(evals)  # full runs live under the base task
     mine = mine[mine["env"] == plan.env]
-    expected = np.arange(plan.eval_every, plan.budget_steps + 1, plan.eval_every)
     problems = []
     for arm, seeds in plan.stages[stage].items():
         runs = mine[mine["method"] == arm]
-        absent = [s for s in seeds if s not in set(runs["seed"])]
-        if len(absent) == len(seeds):
-            problems.append(f"{arm}: no runs (seeds {seed_list(seeds)})")
-        elif absent:
-            problems.append(f"{arm}: seeds {seed_list(absent)} have no runs")
-        for seed in sorted(set(seeds) - set(absent)):
-            steps = runs.loc[runs["seed"] == seed, "timesteps"].to_numpy()
-            if steps.max() < plan.budget_steps:
-                problems.append(
-                    f"{arm} seed {seed}: at {steps.max():,} of {plan.budget_steps:,} steps"
-                )
-            elif not np.array_equal(steps[steps <= plan.budget_steps], expected):
-                problems.append(
-                    f"{arm} seed {seed}: its evaluations are not every {plan.eval_every:,} "
-                    f"steps up to {plan.budget_steps:,}"
-                )
+        problems += run_gaps(arm, runs, seeds, plan.budget_steps, plan.eval_every)
     return problems
