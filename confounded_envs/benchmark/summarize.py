@@ -7,7 +7,10 @@ per-env means, aggregates and CIs), :mod:`~confounded_envs.benchmark.refscores`
 importable from here too.
 
 Scores, in short: per seed the best (max of a rolling mean over ``window``
-evaluations), final and steps-to-best; per (env, method) mean +- std over seeds;
+evaluations), final, steps-to-best, AUC and final-window mean; per (env, method)
+mean +- sample std (``ddof=1``) over seeds and the paper's best (max of the seed-mean
+curve); between arms (:mod:`~confounded_envs.benchmark.compare`) the difference with
+its bootstrap CI, Welch's t, the permutation p and the probability of improvement;
 across envs, per method, mean / median / IQM of ``score / mean baseline score`` of
 the env with stratified-bootstrap CIs from rliable, and with reference scores the
 D4RL-style score ``100 * (R - ref_min) / (ref_max - ref_min)``. ``full`` runs live
@@ -18,13 +21,16 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
+from confounded_envs.benchmark.compare import compare_arms
 from confounded_envs.benchmark.config import DISPLAY, METHOD_ORDER, SummaryOptions, order_methods
 from confounded_envs.benchmark.markdown import budget_markdown, to_markdown
+from confounded_envs.benchmark.prereg import Plan, load_plan
 from confounded_envs.benchmark.refscores import load_ref_scores, normalise, ref_scores_from_minari
 from confounded_envs.benchmark.results import EVAL_FILE, read_result_csv
 from confounded_envs.benchmark.stats import (
@@ -32,6 +38,7 @@ from confounded_envs.benchmark.stats import (
     RLIABLE_MISSING,
     aggregate,
     budget_trend,
+    curve_best,
     env_table,
     place_full_runs,
     seed_stats,
@@ -61,6 +68,18 @@ __all__ = [
 ]
 
 
+# The per-seed columns averaged per (env, method), in the per_env table's order.
+_SCORE_COLUMNS = (
+    "best",
+    "final",
+    "steps_to_best",
+    "auc",
+    "final_window",
+    "d4rl_best",
+    "d4rl_final",
+)
+
+
 @dataclass
 class Summary:
     """The tables ``summarize`` writes, as DataFrames, and the markdown it prints."""
@@ -71,6 +90,8 @@ class Summary:
     evals: pd.DataFrame
     markdown: str
     files: list[Path] = field(default_factory=list)
+    comparisons: pd.DataFrame = field(default_factory=pd.DataFrame)
+    plan: Any = None  # the PlanResult of --plan (confounded_envs.benchmark.verdict)
 
 
 def _load_one(path: Path) -> pd.DataFrame:
@@ -119,19 +140,51 @@ def load_evals(run_dirs: str | Path | Sequence[str | Path]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+def _apply_plan(plan: str | Path | Plan, evals: pd.DataFrame, opts: SummaryOptions) -> Any:
+    """The plan's result and options cut at its budget (unless --max-steps says otherwise)."""
+    from confounded_envs.benchmark.verdict import apply_plan
+
+    plan = plan if isinstance(plan, Plan) else load_plan(plan)
+    result = apply_plan(plan, evals, opts)
+    if opts.max_steps is None:
+        opts = replace(opts, max_steps=plan.budget_steps)
+    return result, opts
+
+
+def _exploratory(md: str) -> str:
+    """Label every section of the tables as exploratory (the plan's come first)."""
+    body = md.replace("\n## ", "\n## Exploratory: ")
+    body = "## Exploratory: " + body.removeprefix("## ") if body.startswith("## ") else body
+    return (
+        "# Exploratory (not pre-registered)\n\nEverything below is exploratory: comparisons "
+        "and metrics the plan does not name, and the plan's own at other looks.\n\n" + body
+    )
+
+
 def summarize(
     run_dirs: str | Path | Sequence[str | Path],
     out: str | Path | None = None,
     opts: SummaryOptions | None = None,
     plots: bool = True,
+    plan: str | Path | Plan | None = None,
 ) -> Summary:
     """Compute every table, write them (markdown + CSV, and PNG plots) to ``out``.
 
-    ``out`` defaults to the first run dir.
+    ``out`` defaults to the first run dir. With a ``plan`` (a plan file or a loaded
+    :class:`~confounded_envs.benchmark.prereg.Plan`) the pre-registered analysis comes
+    first and everything else is labelled exploratory; the tables are cut at the plan's
+    budget unless ``opts.max_steps`` is set.
+
+    Raises:
+        UserError: a damaged or missing results tree; a plan file with a mistake (its
+            line), or runs that do not match the plan (what is missing).
     """
     opts = opts or SummaryOptions()
     roots = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
     evals = load_evals(roots)
+    result = None
+    if plan is not None:
+        result, opts = _apply_plan(plan, evals, opts)
     out = Path(out or roots[0])
     out.mkdir(parents=True, exist_ok=True)
     if opts.max_steps is not None:
@@ -139,27 +192,40 @@ def summarize(
         if evals.empty:
             raise UserError(f"no evaluation at or before --max-steps {opts.max_steps}")
     stats = normalise(seed_stats(evals, opts.window), opts.baseline, opts.ref_scores)
-    score_cols = [
-        c for c in ("best", "final", "steps_to_best", "d4rl_best", "d4rl_final") if c in stats
-    ]
-    per_env = env_table(stats, score_cols)
+    per_env = env_table(stats, [c for c in _SCORE_COLUMNS if c in stats])
+    per_env = per_env.merge(curve_best(evals, opts.window), on=["env", "method"], how="left")
     agg = aggregate(stats, opts)
-    md = to_markdown(per_env, agg, opts, stats)
+    comparisons = compare_arms(stats, opts)
+    md = to_markdown(per_env, agg, opts, stats, comparisons)
     files = [out / "summary.md", out / "per_seed.csv", out / "per_env.csv", out / "aggregates.csv"]
     stats.to_csv(files[1], index=False, quoting=csv.QUOTE_MINIMAL)
     per_env.to_csv(files[2], index=False)
     agg.to_csv(files[3], index=False)
+    if not comparisons.empty:
+        files.append(out / "comparisons.csv")
+        comparisons.to_csv(files[-1], index=False)
     if opts.budgets:
         trend = budget_trend(evals, opts)
         if not trend.empty:
             md += "\n" + budget_markdown(trend, opts) + "\n"
             files.append(out / "budgets.csv")
             trend.to_csv(files[-1], index=False)
+    if result is not None:
+        from confounded_envs.benchmark.verdict import plan_markdown
+
+        md = plan_markdown(result, opts) + "\n" + _exploratory(md)
+        files.append(out / "plan_looks.csv")
+        pd.DataFrame([vars(lk) for lk in result.looks]).to_csv(files[-1], index=False)
     files[0].write_text(md)
     if plots:
-        from confounded_envs.benchmark.plots import plot_aggregates, plot_learning_curves
+        from confounded_envs.benchmark.plots import (
+            plot_aggregates,
+            plot_learning_curves,
+            plot_profiles,
+        )
 
         files += plot_learning_curves(evals, out)
+        files += plot_profiles(stats, out)
         if not agg.empty:
             files.append(plot_aggregates(agg, out / "aggregates.png", baseline=opts.baseline))
-    return Summary(stats, per_env, agg, evals, md, files)
+    return Summary(stats, per_env, agg, evals, md, files, comparisons, result)
