@@ -25,3 +25,7 @@ repos:
         language: system
         pass_filenames: false
         files: ^(confounded_envs|potentials)/
+      - id: file-sizes
+        name: no file over 2 MB outside confounded_envs/pretrained/
+        entry: python scripts/check_file_sizes.py
+        language: system
