@@ -35,9 +35,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("files", nargs="*", help="files to check (default: all tracked)")
     parser.add_argument("--max-mb", type=float, default=2.0)
     args = parser.parse_args(argv)
-    files = args.files or subprocess.run(
-        ["git", "ls-files"], capture_output=True, text=True, check=True
-    ).stdout.split()
+    files = (
+        args.files
+        or subprocess.run(
+            ["git", "ls-files"], capture_output=True, text=True, check=True
+        ).stdout.split()
+    )
     bad = too_large(files, int(args.max_mb * 1024 * 1024))
     for p, size in bad:
         print(

@@ -13,7 +13,9 @@ opened. Rerunning the same command:
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import shutil
 import time
 from dataclasses import asdict, dataclass, field
@@ -73,6 +75,7 @@ class JobContext:
     result: JobResult
     applied: dict[str, Any] = field(default_factory=dict)
     start_time: float = field(default_factory=time.time)
+    lock_fd: int | None = None
 
     def finish(self, timesteps: int) -> JobResult:
         """Mark the run done at ``timesteps``; the result to report."""
@@ -85,6 +88,34 @@ class JobContext:
     def close(self) -> None:
         self.env.close()
         self.eval_env.close()
+        if self.lock_fd is not None:
+            os.close(self.lock_fd)  # releases the lock
+            self.lock_fd = None
+
+
+LOCK_FILE = ".lock"
+
+
+def lock_run(directory: Path) -> int:
+    """Hold ``directory``'s lock (an open descriptor) while one process trains it.
+
+    Why: two processes training one run folder interleave their CSV rows and snapshots
+    (a command started twice, or a stopped executor whose workers still run).
+
+    Raises:
+        UserError: another process holds it.
+    """
+    directory.mkdir(parents=True, exist_ok=True)
+    fd = os.open(directory / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise UserError(
+            f"{directory} is being trained by another process; wait for it to finish or "
+            "stop it (then rerun this command to resume)"
+        ) from None
+    return fd
 
 
 def check_compatible(
@@ -142,7 +173,12 @@ def prepare_job(
     done = read_done(directory)
     if done and done["timesteps"] >= cfg.total_steps:
         return JobResult.of(cfg, "skipped", timesteps=done["timesteps"])
-    env = make_train_env(cfg)
+    lock = lock_run(directory)
+    try:
+        env = make_train_env(cfg)
+    except BaseException:
+        os.close(lock)
+        raise
     try:
         eval_env = make_eval_env(
             cfg.env_id, cfg.method, frame_stack=cfg.frame_stack,
@@ -150,8 +186,10 @@ def prepare_job(
         )  # fmt: skip
     except BaseException:
         env.close()
+        os.close(lock)
         raise
     job = JobContext(cfg, env, eval_env, None, None, JobResult.of(cfg, "skipped"))  # type: ignore[arg-type]
+    job.lock_fd = lock
     try:
         job.applied = shaping_info(env)
         job.snapshot = find_snapshot(directory)

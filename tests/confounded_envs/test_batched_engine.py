@@ -161,3 +161,19 @@ def test_bad_engine_settings_fail_before_training(tmp_path, capsys, argv, messag
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())  # nothing was trained or written
+
+
+def test_a_run_folder_trained_by_another_process_is_refused(tmp_path):
+    from confounded_envs.benchmark.runner import JobContext, prepare_job
+
+    cfg = _cfg(tmp_path)
+    first = prepare_job(cfg)
+    assert isinstance(first, JobContext)
+    try:
+        with pytest.raises(UserError, match="being trained by another process"):
+            prepare_job(cfg)
+    finally:
+        first.close()
+    second = prepare_job(cfg)  # released
+    assert isinstance(second, JobContext)
+    second.close()
