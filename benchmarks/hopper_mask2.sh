@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The pre-registered Hopper-mask2 run (docs/results/plan_hopper_mask2.yaml), resumable:
+# rerun the same command and every run continues from its last snapshot.
+#   bash benchmarks/hopper_mask2.sh 1          # stage 1 (all arms)
+#   bash benchmarks/hopper_mask2.sh 2          # stage 2 (none, causal to 20 seeds), only
+#                                              #   if `summarize --plan` says "continue"
+#   ENGINE=sb3 bash benchmarks/hopper_mask2.sh 1   # the plan's contingency (check failed)
+# Two processes, one a core: the masked arms' seeds share the batched processes.
+# Then: python -m confounded_envs.benchmark summarize "$ROOT" --plan docs/results/plan_hopper_mask2.yaml
+set -euo pipefail
+STAGE=${1:?give the stage: 1 or 2}
+ROOT=${HOPPER_MASK2_ROOT:-$HOME/.cache/confounded-envs/hopper_mask2}
+ENGINE=${ENGINE:-batched}
+ENV=ConfoundedHopper-v5-mask2
+common=(--env "$ENV" --steps 300000 --eval-every 4000 --eval-episodes 10 --snapshot-every 25000
+        --out "$ROOT" --workers 2)
+if [ "$ENGINE" = batched ]; then
+  common+=(--engine batched --precision fp32 --policy-frequency 2)
+  few=5
+else
+  common+=(--engine sb3)
+  few=3
+fi
+run() { python -m confounded_envs.benchmark run "${common[@]}" "$@"; }
+case $STAGE in
+  1)
+    run --shaping none,causal,constant --seeds 10
+    run --shaping causal-invariant,full --seeds "$few"
+    ;;
+  2)
+    run --shaping none,causal --seeds 20
+    ;;
+  *) echo "stage must be 1 or 2" >&2; exit 2 ;;
+esac
