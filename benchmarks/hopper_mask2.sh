@@ -5,15 +5,15 @@
 #   bash benchmarks/hopper_mask2.sh 2          # stage 2 (none, causal to 20 seeds), only
 #                                              #   if `summarize --plan` says "continue"
 #   ENGINE=sb3 bash benchmarks/hopper_mask2.sh 1   # the plan's contingency (check failed)
-# Two processes, one a core: the masked arms' seeds share the batched processes.
+# Two processes, one a core, 5 seeds a process (a snapshot every 10,000 steps is ~15 min).
 # Then: python -m confounded_envs.benchmark summarize "$ROOT" --plan docs/results/plan_hopper_mask2.yaml
 set -euo pipefail
 STAGE=${1:?give the stage: 1 or 2}
 ROOT=${HOPPER_MASK2_ROOT:-$HOME/.cache/confounded-envs/hopper_mask2}
 ENGINE=${ENGINE:-batched}
 ENV=ConfoundedHopper-v5-mask2
-common=(--env "$ENV" --steps 300000 --eval-every 4000 --eval-episodes 10 --snapshot-every 25000
-        --out "$ROOT" --workers 2)
+common=(--env "$ENV" --steps 300000 --eval-every 4000 --eval-episodes 10 --snapshot-every 10000
+        --out "$ROOT" --workers 2 --seeds-per-process 5)
 if [ "$ENGINE" = batched ]; then
   common+=(--engine batched --precision fp32 --policy-frequency 2)
   few=5

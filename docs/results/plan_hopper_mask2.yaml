@@ -62,8 +62,9 @@ power_analysis: |
   registry's beta for each shaping (causal and constant share causal's beta), gamma_pbrs 1
   (causal-invariant: 0.99), evaluation every 4,000 steps with 10 deterministic episodes.
   Engine: `--engine batched --precision fp32 --policy-frequency 2` (the paper's delayed
-  actor; fp32 because this machine's CPU has no native bf16), snapshots every 25,000
-  steps, run by `bash benchmarks/hopper_mask2.sh`, state in ~/.cache/confounded-envs/hopper_mask2.
+  actor; fp32 because this machine's CPU has no native bf16), 5 seeds a process,
+  snapshots every 10,000 steps (each ends the training episodes as a truncation would, the
+  same for every arm; about 15 minutes of wall time), run by `bash benchmarks/hopper_mask2.sh`, state in ~/.cache/confounded-envs/hopper_mask2.
   Contingency, decided now: if the learning check (docs/results/plan_learning_check.yaml)
   fails, the runs use `--engine sb3` (actor every step, as the check's reference), with
   causal-invariant and full cut to 3 seeds; the looks and the rule stay as above. The
