@@ -201,7 +201,8 @@ def run_batched(jobs: Sequence[JobContext], applied: dict[str, str], progress: s
         from tqdm.auto import tqdm
 
         bar = tqdm(total=cfg.total_steps, initial=start, unit="step", mininterval=1.0,
-                   desc=f"{cfg.env_id} batched x{len(jobs)}", dynamic_ncols=True)  # fmt: skip
+                   desc=f"{jobs[0].result.env}/{cfg.method} batched x{len(jobs)}",
+                   dynamic_ncols=True)  # fmt: skip
     for t in range(start + 1, cfg.total_steps + 1):
         _step_envs(members, _actions(sac, members, t, cfg.sac.learning_starts), t)
         if t > cfg.sac.learning_starts:
