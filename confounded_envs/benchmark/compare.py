@@ -191,26 +191,13 @@ def prob_improvement(
     point = _poi(a, b)
     if not ci:
         return point, math.nan, math.nan
-    from confounded_envs.benchmark.stats import RLIABLE_MISSING
+    from confounded_envs.benchmark.stats import rliable_interval
 
-    try:
-        from rliable import library as rly
-    except ImportError as e:
-        raise ImportError(RLIABLE_MISSING) from e
-    with warnings.catch_warnings():
-        # rliable passes arch a RandomState, which arch deprecates; the CIs are the same.
-        warnings.filterwarnings("ignore", message="random_state is deprecated")
-        # rliable's bootstrap of its metric, with the metric counted by _poi: the same
-        # number as rliable.metrics.probability_of_improvement on one task, without a
-        # scipy Mann-Whitney call per resample (13x faster at 2000 reps).
-        _, cis = rly.get_interval_estimates(
-            {"p": (a[:, None], b[:, None])},
-            _poi,
-            reps=reps,
-            confidence_interval_size=confidence,
-            random_state=np.random.RandomState(seed),
-        )
-    lo, hi = np.asarray(cis["p"]).ravel()
+    # rliable's bootstrap of its metric, with the metric counted by _poi: the same
+    # number as rliable.metrics.probability_of_improvement on one task, without a
+    # scipy Mann-Whitney call per resample (13x faster at 2000 reps).
+    cis = rliable_interval((a[:, None], b[:, None]), _poi, reps, confidence, seed)
+    lo, hi = cis.ravel()
     return point, float(lo), float(hi)
 
 

@@ -163,7 +163,15 @@ def _aggregates(*per_env: np.ndarray) -> np.ndarray:
     )
 
 
-def _intervals(per_env: list[np.ndarray], opts: SummaryOptions) -> np.ndarray:
+def rliable_interval(
+    data: Any, metric: Any, reps: int, confidence: float, seed: int
+) -> np.ndarray:
+    """rliable's stratified-bootstrap interval of ``metric`` on ``data`` (one task's scores,
+    or a tuple of them), shape ``(2, ...)``: lower and upper bounds.
+
+    Raises:
+        ImportError: rliable is not installed, naming the extra to install.
+    """
     try:
         from rliable import library as rly
     except ImportError as e:
@@ -172,13 +180,18 @@ def _intervals(per_env: list[np.ndarray], opts: SummaryOptions) -> np.ndarray:
         # rliable passes arch a RandomState, which arch deprecates; the CIs are the same.
         warnings.filterwarnings("ignore", message="random_state is deprecated")
         _, ci = rly.get_interval_estimates(
-            {"m": per_env},
-            _aggregates,
-            reps=opts.reps,
-            confidence_interval_size=opts.confidence,
-            random_state=np.random.RandomState(opts.seed),
+            {"m": data},
+            metric,
+            reps=reps,
+            confidence_interval_size=confidence,
+            random_state=np.random.RandomState(seed),
         )
-    return np.asarray(ci["m"])  # (2, 3): lower and upper bound of each metric
+    return np.asarray(ci["m"])
+
+
+def _intervals(per_env: list[np.ndarray], opts: SummaryOptions) -> np.ndarray:
+    # (2, 3): lower and upper bound of each metric
+    return rliable_interval(per_env, _aggregates, opts.reps, opts.confidence, opts.seed)
 
 
 def aggregate(scores: pd.DataFrame, opts: SummaryOptions) -> pd.DataFrame:

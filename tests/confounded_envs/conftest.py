@@ -17,3 +17,14 @@ def tiny_checkpoint_dir(tmp_path: Path) -> Path:
         write_random_checkpoint(tmp_path / env / method, method=method)
     write_random_checkpoint(tmp_path / env / "cql", method="cql", actor_dim=3)
     return tmp_path
+
+
+@pytest.fixture
+def one_torch_thread():
+    """One torch thread in the test (as the benchmark's processes run), then the caller's."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

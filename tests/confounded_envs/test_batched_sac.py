@@ -18,12 +18,7 @@ OBS, ACT, B = 5, 2, 16
 HYPER = SACHyper(net_arch=(16, 16), policy_frequency=2)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _batch(n: int, seed: int = 0) -> dict[str, torch.Tensor]:
