@@ -69,7 +69,7 @@ tasks:
 checkpoints:
   ConfoundedAnt-v5-mask13:
     causal:
-      metadata_sha256: f3f773d907b849b494262d97ce7c54ae54d629e25e098cfba35d352d421a413e
+      metadata_sha256: b24099b77c7d79f706830d09153938776893e7d7d2cc874090f04599442ddc30
       path: pretrained/ConfoundedAnt-v5-mask13/causal.safetensors
       sha256: d84b9b9f4cf0a29e3066c4e35527bea6fc06b6217009bdeba9f8003b8cf16fc1
     cql:
@@ -82,7 +82,7 @@ checkpoints:
       sha256: 48bdc659c86c7867785440e75a8ccb0931fbc9ce61a4dfc7eae4e773d01a27c7
   ConfoundedAnt-v5-mask16:
     causal:
-      metadata_sha256: 74d7bf4533a4264ad43a6957058d261e595ad592122263f678d926a9a997504e
+      metadata_sha256: 02e9262905e1490e4da19bbb5010789876fdb9d58b29c02a3dd0fbfda8733ef9
       path: pretrained/ConfoundedAnt-v5-mask16/causal.safetensors
       sha256: 3455dda219256d4f87434214a9e3c9896da5c87ada66944d9422f3a0b92752fb
     cql:
@@ -95,7 +95,7 @@ checkpoints:
       sha256: 43abfb0b1ce9137f50f701140d565d78e739a1cf1df8edda11e77f9ad6ca61f8
   ConfoundedHalfCheetah-v5-mask1:
     causal:
-      metadata_sha256: 82b679e3cd936789e91fb641510d9c064d4217bc7a9379207d56b031b8d50764
+      metadata_sha256: f37282bee9b8fe32d21c75264bdd284da63d003180f6409773ea8867c0d8a231
       path: pretrained/ConfoundedHalfCheetah-v5-mask1/causal.safetensors
       sha256: 124342cbbfa468082f17b7ec08a37bd83279221b066f67cdd480ceb8e9115594
     cql:
@@ -108,7 +108,7 @@ checkpoints:
       sha256: f02aea164e2db2213457c729ba609fe777396e0e4e0a22b6ebd4202de1c29ac5
   ConfoundedHalfCheetah-v5-mask3:
     causal:
-      metadata_sha256: c3aa62e74229be222db762583986c0ca90c25fdff40f93d926bc43df547601f1
+      metadata_sha256: bf4b5bf03e5634fb999cd57768adb104d4ddd41387ec76e8cd1814d1d65e877d
       path: pretrained/ConfoundedHalfCheetah-v5-mask3/causal.safetensors
       sha256: a049249809a013766d3791b78538b8d9152ba1c8a28e19b041f5dd9652f7ca6a
     cql:
@@ -121,7 +121,7 @@ checkpoints:
       sha256: ce1a0e120799f8469e8dad3de273a8949146ad6af3bde77b97c076a41e4076e7
   ConfoundedHalfCheetah-v5-mask8:
     causal:
-      metadata_sha256: 6a9667421ba5e74f20da813f16ec8469bee2f8fdfd950ac36db5b4881c23ac96
+      metadata_sha256: 7ef3aebefa5b86606a9d544c9d94f4f978a02f87442ba6a41baea308f4105fd3
       path: pretrained/ConfoundedHalfCheetah-v5-mask8/causal.safetensors
       sha256: 107c35a7a0038251d165eb66844694581eb7ca03643f230998d10f0c9693ba4d
     cql:
@@ -134,7 +134,7 @@ checkpoints:
       sha256: e4fbd67db97515cebd80214eae93698f88c44db32af813aa0ec80d1922cb411d
   ConfoundedHopper-v5-mask1:
     causal:
-      metadata_sha256: 7f7e6476b93e9c216bf7245c5bd99b53b06d98d66246131562273ffbe2a58523
+      metadata_sha256: 9bc7f6afac7a9dff2a9d0e93dc364c30f5c472d08d70664b19c556c953b50ea5
       path: pretrained/ConfoundedHopper-v5-mask1/causal.safetensors
       sha256: e4162b8466eebabc2224409779990be7eae9abe774095478ed00012af0b4b398
     cql:
@@ -147,7 +147,7 @@ checkpoints:
       sha256: edb4cd6fa9d59e816d524d1ecd4741e33aef0a3fb1cd43bfc6299902d8fb2bd6
   ConfoundedHopper-v5-mask1_2_3_4:
     causal:
-      metadata_sha256: 77df7704f2e0f62017c6aee794ed9a66cc67261e523cb1bb8723d6e3cf9c75bc
+      metadata_sha256: 6d8306cb280c4999b1d4fd3affdfee03a05da61687054077b573907c0f75dc97
       path: pretrained/ConfoundedHopper-v5-mask1_2_3_4/causal.safetensors
       sha256: cad52b5d777399ee3dcc9c089f71cdc00ffb89261cefa04afd0478e106cd7b83
     cql:
@@ -160,7 +160,7 @@ checkpoints:
       sha256: b7fbb33b475606fb10a499543aa7702dff2b0a067d5df919c2af9aa0dc7a9329
   ConfoundedHopper-v5-mask2:
     causal:
-      metadata_sha256: 629cbf6463be94095d2430ace2a9caafbe57fe43505fd9797833b5a7875079bd
+      metadata_sha256: faea8328b79dc3112d1dff464a0d11e285849f0308bca3215bcc66ba4648d4c8
       path: pretrained/ConfoundedHopper-v5-mask2/causal.safetensors
       sha256: 78ba6995176f97cc7f1e9ab130191ae399dad600109991190c09eb1349f7286f
     cql:
@@ -173,7 +173,7 @@ checkpoints:
       sha256: be899cbed22fbcc93cb204c2501e3ebca18c6b51c4e1e1c986c49fd5c98d14a7
   ConfoundedHopper-v5-mask3:
     causal:
-      metadata_sha256: 14de5248ea27f1ce0470518c2e4e008451809ead69739bfe3ee467571c9d622a
+      metadata_sha256: 8a37e8ea8c3ff26efd7a1abc726aab07ae979e90597fbc5769276f82affef979
       path: pretrained/ConfoundedHopper-v5-mask3/causal.safetensors
       sha256: 55092d92443d505ba183c4f04541262c597914ba0b9af5a1e1d24394ddb46987
     cql:
@@ -186,7 +186,7 @@ checkpoints:
       sha256: eb64c31cd78e288cca002ba5ec93a114bf7468585a89fa17465b44ef5e964ccf
   ConfoundedHopper-v5-mask5:
     causal:
-      metadata_sha256: 08f4871f8c5682a2276852bab6f4b18a5d6c9ea9ec2fcc6e0649d6d7918f7f9f
+      metadata_sha256: 9e70ee07cc4e37f064681d124f1168bd294248840917b737b063c938dcc18a38
       path: pretrained/ConfoundedHopper-v5-mask5/causal.safetensors
       sha256: 601243d58d7d500cba24bb8b5c5323e9589ca855f9565bce57965138402d777f
     cql:
@@ -199,7 +199,7 @@ checkpoints:
       sha256: 2fb78992313ff04a9f1b4b5281a6e5d7dc3fab136a77ab544101e88cb4fcb1da
   ConfoundedHopper-v5-mask5_6:
     causal:
-      metadata_sha256: d9e0b36b4064782696fa46b3bc84f119b8b8f2046154f8fbab427c977fbd0b9e
+      metadata_sha256: 1780f3d3b887a6c25a616b6676b6d7adf378f8de7e0e3771384019d550dc9414
       path: pretrained/ConfoundedHopper-v5-mask5_6/causal.safetensors
       sha256: 78e732ca17516ac3c3cd73bf01b63626e28949a13c1c33fa0aa860cc3b4bb7a0
     cql:
@@ -212,7 +212,7 @@ checkpoints:
       sha256: fea4307f53cd3eab972cd4501fd7a767734e64fb84cb51f9547eb043c170e415
   ConfoundedHopper-v5-mask7:
     causal:
-      metadata_sha256: 9bd869ae2e03cdb7f37f50c7f9f4e1ee4103fe62abcaa6f122a6830fa9985252
+      metadata_sha256: b28b013ebff2d3ab0c1072faab798cb8af0e2bc32616a3449628047facdf97ac
       path: pretrained/ConfoundedHopper-v5-mask7/causal.safetensors
       sha256: c2625915d147ee38365fc800d969ae5bef779ac72730ce156319bdd921a9fbf6
     cql:
@@ -225,7 +225,7 @@ checkpoints:
       sha256: c3d0d152dd3ffd3724672a0a9e9204faf17f4e14ce5d96708f8caa5a7135a9a6
   ConfoundedHopper-v5-mask7_8_9_10:
     causal:
-      metadata_sha256: 4065aabfb203a6ae65a590cf543c188ef568eeff47b69755573ff2bdcec307a1
+      metadata_sha256: fcf2c3d540b96ce8d03f20b1034562354b57400ab6067d8283a8789cd758db9d
       path: pretrained/ConfoundedHopper-v5-mask7_8_9_10/causal.safetensors
       sha256: 24a1289370a270fefbda801f6c8b8a674d95a69338dbb8998f145289baf31fd8
     cql:
@@ -238,7 +238,7 @@ checkpoints:
       sha256: 2b15821a0fd0757a2dd2c99016e3cc11baf989fd5a3b176ff8733a56209d5b97
   ConfoundedWalker2d-v5-mask10:
     causal:
-      metadata_sha256: 37c0cc47cc4261a6b74108964669566409696430893166df7a6475b17f8061cc
+      metadata_sha256: bf25c5c96400c19008692441dfcf3355ea4c509610cf090d5c68ec216e8147b9
       path: pretrained/ConfoundedWalker2d-v5-mask10/causal.safetensors
       sha256: 6e2aa5018aaf8154e7fbcd35a06a0938336b73fb5b888637458612034c79ec93
     cql:
@@ -251,7 +251,7 @@ checkpoints:
       sha256: 810f2ab7c829ef61322102eabf5e53365b03c839acedd0410e69573dda937159
   ConfoundedWalker2d-v5-mask6:
     causal:
-      metadata_sha256: 20165a12ce7fe133c8680d244d055a0262e7d797695553ee8e122eb56517b86b
+      metadata_sha256: 4a148ec65f185df3b41009fcefea2782a9877b74296b3c5c4cd129ecb80439e7
       path: pretrained/ConfoundedWalker2d-v5-mask6/causal.safetensors
       sha256: d59c8ee1976e1ce3611119364a3215e034d04517863310ed47c05a1625d95751
     cql:
@@ -264,7 +264,7 @@ checkpoints:
       sha256: b2cec20aaff1e81938a09deaac02e5cf9103efe77a63bc6211e22fdae0668517
   ConfoundedWalker2d-v5-mask8:
     causal:
-      metadata_sha256: 0d1d0c1aca45d4084b41e4665cc659b43e0496c689392408ad3c59e3fe84e83d
+      metadata_sha256: 91ee31aec3809de1e136a83bd9f83060bf4aeb5f9dbd16ec23416221ec8ed659
       path: pretrained/ConfoundedWalker2d-v5-mask8/causal.safetensors
       sha256: 4680ef4ae4cca2f0316c5e25c308451de8e149fdc5190e56018b0835b695f749
     cql:

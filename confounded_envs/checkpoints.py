@@ -32,6 +32,7 @@ __all__ = [
     "Checkpoint",
     "checkpoint_paths",
     "save_checkpoint",
+    "write_metadata",
     "load_checkpoint",
     "sha256_file",
     "validate_metadata",
@@ -51,6 +52,11 @@ class CheckpointMetadata:
     ``network`` describes how the tensors form the potential (see
     :class:`confounded_envs.potential.MLPPotential`); ``obs_mean``/``obs_std``
     are the normalisation the trainer applied to the masked observation.
+
+    ``phi_mean`` (causal checkpoints) is the mean of the potential as the env applies
+    it (the network's output, before beta) over the data named by ``phi_mean_data``:
+    the constant of ``shaping="constant"``. Both are None in checkpoints made before
+    they were recorded (``python -m potentials.phi_mean`` adds them).
     """
 
     method: str
@@ -71,6 +77,8 @@ class CheckpointMetadata:
     created: str = ""
     weights_sha256: str = ""
     format: str = FORMAT
+    phi_mean: float | None = None
+    phi_mean_data: str | None = None
 
     @classmethod
     def from_dict(cls, data: Any, source: str) -> CheckpointMetadata:
@@ -185,6 +193,24 @@ def validate_metadata(data: Any, source: str) -> None:
     _check_reward_normalisation(data["reward_normalisation"], source)
     if not is_number(data["gamma"]) or not 0 <= data["gamma"] <= 1:
         raise CheckpointError(f"{source}: field gamma must be in [0, 1], got {data['gamma']!r}.")
+    _check_phi_mean(data, source)
+
+
+def _check_phi_mean(data: dict[str, Any], source: str) -> None:
+    """``phi_mean`` absent/None or finite, with ``phi_mean_data`` naming its data."""
+    phi, where = data.get("phi_mean"), data.get("phi_mean_data")
+    if phi is None:
+        return
+    if not is_number(phi) or not math.isfinite(phi):
+        raise CheckpointError(
+            f"{source}: field phi_mean must be a finite number or null, got {phi!r}; "
+            "recompute it with `python -m potentials.phi_mean`."
+        )
+    if not isinstance(where, str) or not where:
+        raise CheckpointError(
+            f"{source}: field phi_mean_data must name the data phi_mean was computed on; "
+            "recompute it with `python -m potentials.phi_mean`."
+        )
 
 
 @dataclass
@@ -235,8 +261,20 @@ def save_checkpoint(
     os.umask(umask)
     weights.chmod(0o666 & ~umask)
     metadata.weights_sha256 = sha256_file(weights)
-    meta.write_text(json.dumps(asdict(metadata), indent=2, sort_keys=True) + "\n")
+    write_metadata(meta, metadata)
     return weights, meta
+
+
+def write_metadata(path: str | Path, metadata: CheckpointMetadata) -> Path:
+    """Validate ``metadata`` and write it as a checkpoint's JSON (the one writer of it).
+
+    Alone, this changes a checkpoint's metadata without touching its weights (e.g. to
+    add ``phi_mean``); the metadata's sha256 changes, so registry entries need updating.
+    """
+    meta = checkpoint_paths(path)[1]
+    validate_metadata(asdict(metadata), str(meta))
+    meta.write_text(json.dumps(asdict(metadata), indent=2, sort_keys=True) + "\n")
+    return meta
 
 
 def load_checkpoint(

@@ -62,8 +62,8 @@ def causal_summary(registry) -> list[str]:
     out = [
         "| env | potential >= return-to-go | mean potential: simple / medium / expert "
         "| mean return-to-go: simple / medium / expert | ceiling b / (1 - gamma) "
-        "| expert above simple |",
-        "|---|---:|---|---|---:|---|",
+        "| expert above simple | phi_mean |",
+        "|---|---:|---|---|---:|---|---:|",
     ]
     for (env_id, method), entry in sorted(registry.checkpoints.items()):
         if method != "causal":
@@ -75,10 +75,12 @@ def causal_summary(registry) -> list[str]:
             continue
         pot = [level[lv]["mean_potential"] for lv in LEVELS]
         rtg = [level[lv]["mean_rtg"] for lv in LEVELS]
+        phi_mean = meta.get("phi_mean")
+        phi = "not recorded" if phi_mean is None else f"{phi_mean:.1f}"
         out.append(
             f"| `{env_id}` | {100 * ev['share_potential_ge_rtg']:.1f}% | "
             f"{' / '.join(f'{v:.1f}' for v in pot)} | {' / '.join(f'{v:.1f}' for v in rtg)} | "
-            f"{clip[1]:.1f} | {'yes' if pot[2] > pot[0] else 'no'} |"
+            f"{clip[1]:.1f} | {'yes' if pot[2] > pot[0] else 'no'} | {phi} |"
         )
     return out
 
