@@ -3,7 +3,8 @@
 A potential maps a batch of observations ``(B, obs_dim)`` to ``(B,)`` values.
 :class:`MLPPotential` evaluates a checkpoint's networks in numpy (no torch in
 the env's hot path; single rows through a compiled kernel, see ``_kernels``);
-:class:`FunctionPotential` adapts a user's ``obs -> float`` callable.
+:class:`FunctionPotential` adapts a user's ``obs -> float`` callable;
+:class:`ConstantPotential` is ``phi = c`` (the ``shaping="constant"`` control).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 from confounded_envs import _kernels
 from confounded_envs.checkpoints import Checkpoint, CheckpointError, CheckpointMetadata
 
-__all__ = ["Potential", "MLPPotential", "FunctionPotential", "as_potential"]
+__all__ = ["Potential", "MLPPotential", "FunctionPotential", "ConstantPotential", "as_potential"]
 
 
 class Potential(Protocol):
@@ -42,6 +43,29 @@ class FunctionPotential:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return np.fromiter((float(self.fn(o)) for o in obs), dtype=np.float64, count=len(obs))
+
+
+class ConstantPotential:
+    """``phi(s) = c`` for every state: shaping without state information.
+
+    Under the shaping wrappers' rule ``phi = 0`` at a termination, it adds
+    ``beta (gamma - 1) c`` per non-terminal step and ``-beta c`` at a fall (see
+    docs/benchmark.md, "Control arms"). ``source``/``sha256`` name the causal
+    checkpoint whose ``phi_mean`` gave ``c`` (None when ``c`` was given).
+    """
+
+    batched = True
+
+    def __init__(self, value: float, source: Path | None = None, sha256: str | None = None):
+        self.value = float(value)
+        self.source, self.sha256 = source, sha256
+
+    def row(self, obs: np.ndarray) -> float:
+        """The potential of one observation: ``c``."""
+        return self.value
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.full(len(obs), self.value)
 
 
 def _layers(tensors: dict[str, np.ndarray], prefix: str) -> list[tuple[np.ndarray, np.ndarray]]:

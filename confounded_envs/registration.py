@@ -16,6 +16,7 @@ Example:
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, cast
@@ -27,8 +28,11 @@ from gymnasium.envs.registration import load_env_creator
 from confounded_envs.checkpoints import Checkpoint, load_checkpoint
 from confounded_envs.errors import UserError, is_int
 from confounded_envs.masks import validate_mask
-from confounded_envs.potential import MLPPotential, Potential, as_potential
+from confounded_envs.potential import ConstantPotential, MLPPotential, Potential, as_potential
 from confounded_envs.registry import (
+    CONSTANT,
+    CONSTANT_SOURCE,
+    FITTED_METHODS,
     SHAPING_METHODS,
     CheckpointNotFoundError,
     TaskEntry,
@@ -83,13 +87,22 @@ def resolve_shaping(
     obs_dim: int,
     registry: str | Path | None = None,
     checkpoint_dir: str | Path | None = None,
+    constant: float | None = None,
 ) -> tuple[Potential | None, str | None]:
     """Turn ``shaping=`` into a potential and the method name it stands for.
+
+    ``constant`` overrides the ``c`` of ``shaping="constant"`` (default: the causal
+    checkpoint's ``phi_mean``); it is refused with any other shaping.
 
     Raises:
         UserError: unknown method name, or no checkpoint for (env, method); the
             message names the ``potentials.fit`` command that would make one.
     """
+    if constant is not None and shaping != CONSTANT:
+        raise UserError(
+            f"constant={constant!r} is the value of shaping='constant', but shaping is "
+            f"{shaping!r}; pass shaping='constant' or drop constant=."
+        )
     if shaping is None or (isinstance(shaping, str) and shaping.lower() == "none"):
         return None, None
     if isinstance(shaping, Checkpoint):
@@ -100,26 +113,11 @@ def resolve_shaping(
                 f"shaping must be None, a method name, a path or a callable, got {shaping!r}"
             )
         return as_potential(shaping), None
-    if isinstance(shaping, str) and shaping in SHAPING_METHODS:
-        try:
-            entry = find_checkpoint(env_id, shaping, registry, checkpoint_dir)
-        except CheckpointNotFoundError as e:
-            raise CheckpointNotFoundError(
-                f"{e} Make one with: {fit_command(env_id, shaping, _task(base_id))}"
-            ) from None
-        if entry is None:
-            raise CheckpointNotFoundError(
-                f"no {shaping!r} potential is registered for {env_id}; pass shaping=PATH to "
-                "a checkpoint, registry=FILE or checkpoint_dir=DIR, or make one with: "
-                f"{fit_command(env_id, shaping, _task(base_id))}"
-            )
-        ckpt = load_checkpoint(
-            entry.path,
-            sha256=entry.sha256,
-            metadata_sha256=entry.metadata_sha256,
-            obs_dim=obs_dim,
-            env_id=env_id,
-        )
+    if shaping == CONSTANT:
+        where = (base_id, obs_dim, registry, checkpoint_dir)
+        return _constant_potential(env_id, *where, constant), CONSTANT
+    if isinstance(shaping, str) and shaping in FITTED_METHODS:
+        ckpt = _registered(env_id, shaping, base_id, obs_dim, registry, checkpoint_dir)
         return MLPPotential(ckpt), shaping
     path = Path(shaping)
     if path.suffix in (".safetensors", ".json") or path.exists():
@@ -131,10 +129,76 @@ def resolve_shaping(
     )
 
 
+def _registered(
+    env_id: str,
+    method: str,
+    base_id: str,
+    obs_dim: int,
+    registry: str | Path | None,
+    checkpoint_dir: str | Path | None,
+) -> Checkpoint:
+    """The checkpoint of (env, fitted method), found and verified against its hashes.
+
+    Raises:
+        CheckpointNotFoundError: naming the ``potentials.fit`` command that makes it.
+    """
+    try:
+        entry = find_checkpoint(env_id, method, registry, checkpoint_dir)
+    except CheckpointNotFoundError as e:
+        raise CheckpointNotFoundError(
+            f"{e} Make one with: {fit_command(env_id, method, _task(base_id))}"
+        ) from None
+    if entry is None:
+        raise CheckpointNotFoundError(
+            f"no {method!r} potential is registered for {env_id}; pass shaping=PATH to "
+            "a checkpoint, registry=FILE or checkpoint_dir=DIR, or make one with: "
+            f"{fit_command(env_id, method, _task(base_id))}"
+        )
+    return load_checkpoint(
+        entry.path,
+        sha256=entry.sha256,
+        metadata_sha256=entry.metadata_sha256,
+        obs_dim=obs_dim,
+        env_id=env_id,
+    )
+
+
+def _constant_potential(
+    env_id: str,
+    base_id: str,
+    obs_dim: int,
+    registry: str | Path | None,
+    checkpoint_dir: str | Path | None,
+    constant: float | None,
+) -> ConstantPotential:
+    """``phi = constant``, or by default the causal checkpoint's ``phi_mean``.
+
+    Raises:
+        UserError: ``constant`` is not a finite number; or the causal checkpoint has no
+            ``phi_mean``, naming the command that computes it.
+    """
+    if constant is not None:
+        # numpy scalars count as numbers; a bool is no constant.
+        c = float(constant) if isinstance(constant, (float, int, np.number)) else math.nan
+        if isinstance(constant, bool) or not math.isfinite(c):
+            raise UserError(f"constant= must be a finite number, got {constant!r}.")
+        return ConstantPotential(c)
+    ckpt = _registered(env_id, CONSTANT_SOURCE, base_id, obs_dim, registry, checkpoint_dir)
+    if ckpt.metadata.phi_mean is None:
+        raise UserError(
+            f"shaping='constant' on {env_id}: its {CONSTANT_SOURCE} checkpoint {ckpt.path} has "
+            "no phi_mean (it predates the field); compute it with `python -m "
+            f"potentials.phi_mean {ckpt.path}`, or pass constant=C."
+        )
+    return ConstantPotential(ckpt.metadata.phi_mean, source=ckpt.path, sha256=ckpt.sha256)
+
+
 def _beta(beta: float | None, method: str | None, base_id: str) -> float:
     if beta is not None:
         return float(beta)
     task = _task(base_id)
+    # c is in the causal potential's units, so it is scaled as that potential is.
+    method = CONSTANT_SOURCE if method == CONSTANT else method
     if method and task and method in task.beta:
         return task.beta[method]
     return 1.0
@@ -159,9 +223,11 @@ def _shape(
     gamma_pbrs: float,
     registry: str | Path | None,
     checkpoint_dir: str | Path | None,
+    constant: float | None,
 ) -> Any:
     """Wrap ``env`` in the (single or vector) shaping wrapper, or return it unshaped."""
-    potential, method = resolve_shaping(shaping, env_id, base_id, obs_dim, registry, checkpoint_dir)
+    where = (registry, checkpoint_dir, constant)
+    potential, method = resolve_shaping(shaping, env_id, base_id, obs_dim, *where)
     if potential is None:
         return env
     b = _beta(beta, method, base_id)
@@ -191,6 +257,7 @@ def make_confounded(
     gamma_pbrs: float = 1.0,
     registry: str | Path | None = None,
     checkpoint_dir: str | Path | None = None,
+    constant: float | None = None,
     **base_kwargs: Any,
 ) -> gym.Env:
     """Entry point of every confounded ID: base env -> MaskObservation -> PotentialShapedReward.
@@ -198,11 +265,14 @@ def make_confounded(
     Args:
         base_id: the Gymnasium task, e.g. ``"Hopper-v5"``.
         mask: 0-based observation dims to hide.
-        shaping: ``None``, ``"causal" | "cql" | "trex"``, a checkpoint path, or a callable
-            ``obs -> float`` on the masked observation.
+        shaping: ``None``, ``"causal" | "cql" | "trex" | "constant"``, a checkpoint path,
+            or a callable ``obs -> float`` on the masked observation. ``"constant"`` is
+            ``phi = c`` (no state information; see docs/benchmark.md, "Control arms").
         beta: PBRS scale; defaults to the paper's value for this task and method.
         gamma_pbrs: PBRS discount (the paper uses 1.0).
         registry, checkpoint_dir: user registry file / checkpoint directory.
+        constant: the ``c`` of ``shaping="constant"``; default: the causal checkpoint's
+            ``phi_mean`` (its mean potential on the task's data), scaled by causal's beta.
         **base_kwargs: passed to the base env (e.g. ``render_mode``).
     """
     _check_args(beta, gamma_pbrs)
@@ -222,6 +292,7 @@ def make_confounded(
         gamma_pbrs,
         registry,
         checkpoint_dir,
+        constant,
     )
 
 
@@ -234,6 +305,7 @@ def make_confounded_vector(
     gamma_pbrs: float = 1.0,
     registry: str | Path | None = None,
     checkpoint_dir: str | Path | None = None,
+    constant: float | None = None,
     max_episode_steps: int | None = None,
     vectorization: str = "sync",
     autoreset_mode: str | gym.vector.AutoresetMode = gym.vector.AutoresetMode.NEXT_STEP,
@@ -264,6 +336,7 @@ def make_confounded_vector(
         gamma_pbrs,
         registry,
         checkpoint_dir,
+        constant,
     )
 
 

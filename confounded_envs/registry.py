@@ -52,6 +52,9 @@ from confounded_envs.masks import mask_from_suffix, mask_to_suffix
 
 __all__ = [
     "SHAPING_METHODS",
+    "FITTED_METHODS",
+    "CONSTANT",
+    "CONSTANT_SOURCE",
     "PACKAGE_DIR",
     "REGISTRY_ENV_VAR",
     "CHECKPOINTS_ENV_VAR",
@@ -71,7 +74,14 @@ __all__ = [
     "user_registry_path",
 ]
 
-SHAPING_METHODS = ("causal", "cql", "trex")
+# The potentials potentials.fit makes, each a checkpoint per env ID.
+FITTED_METHODS = ("causal", "cql", "trex")
+# phi = c, never fitted: c is the phi_mean of the CONSTANT_SOURCE checkpoint, whose beta
+# it also takes (c is in that potential's units).
+CONSTANT = "constant"
+CONSTANT_SOURCE = "causal"
+# Every method name gym.make(ID, shaping=...) accepts.
+SHAPING_METHODS = (*FITTED_METHODS, CONSTANT)
 PACKAGE_DIR = Path(__file__).resolve().parent
 REGISTRY_ENV_VAR = "CONFOUNDED_ENVS_REGISTRY"
 CHECKPOINTS_ENV_VAR = "CONFOUNDED_ENVS_CHECKPOINTS"

@@ -41,8 +41,14 @@ def write_checkpoint(
     config: Any,
     gamma: float,
     metrics: dict[str, Any] | None = None,
+    phi_mean: float | None = None,
+    phi_mean_data: str | None = None,
 ) -> Path:
-    """Write the checkpoint of ``fit`` for ``tr`` (the :class:`Transitions` it was fit on)."""
+    """Write the checkpoint of ``fit`` for ``tr`` (the :class:`Transitions` it was fit on).
+
+    ``phi_mean``/``phi_mean_data``: the potential's mean and the data it is taken on
+    (causal fits; see :func:`potentials.phi_mean.phi_mean_of`).
+    """
     meta = CheckpointMetadata(
         method=method,
         env_id=tr.env_id,
@@ -61,6 +67,8 @@ def write_checkpoint(
         package_version=confounded_envs.__version__,
         created=datetime.now(timezone.utc).isoformat(timespec="seconds")
         + f" on {platform.node() or 'unknown'}",
+        phi_mean=phi_mean,
+        phi_mean_data=phi_mean_data,
     )
     stem = checkpoint_stem(out_dir, tr.env_id, method)
     # A half-written pair would only fail its sha256 check later: delete it, say why.

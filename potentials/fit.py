@@ -36,6 +36,7 @@ from confounded_envs.argparsing import (
     add_threads_flag,
 )
 from confounded_envs.errors import UserError, run_cli
+from confounded_envs.registry import CONSTANT, CONSTANT_SOURCE
 from potentials.diskfull import disk_full_is_user_error
 from potentials.hyperparams import argtype, check_config
 
@@ -144,6 +145,12 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--method", default="causal")
     known, _ = pre.parse_known_args(argv)
+    if known.method == CONSTANT:
+        raise UserError(
+            f"method {CONSTANT!r} is never fitted: it is derived from the {CONSTANT_SOURCE} "
+            f"checkpoint (phi = its phi_mean, which `{PROG} --method {CONSTANT_SOURCE}` "
+            f"records); use gym.make(ID, shaping={CONSTANT!r})."
+        )
     name = known.method if known.method in METHOD_SPECS else "causal"
     args = build_parser(name).parse_args(argv)
     cls, _ = method(name)
@@ -167,9 +174,9 @@ def evaluate_checkpoint(weights: Path, tr, scale, gamma: float) -> dict[str, Any
     """
     from confounded_envs.checkpoints import load_checkpoint
     from confounded_envs.potential import MLPPotential
+    from potentials.phi_mean import potential_values
 
-    pot = MLPPotential(load_checkpoint(weights))
-    phi = np.concatenate([pot(tr.obs[i : i + 65536]) for i in range(0, len(tr), 65536)])
+    phi = potential_values(MLPPotential(load_checkpoint(weights)), tr.obs)
     rtg = _rtg_normalised(tr, scale, gamma)
     per = {}
     for k, ds in enumerate(tr.dataset_ids):
@@ -200,6 +207,8 @@ def fit(
 
     The evaluation on the data (and the command, when given) is stored in the
     checkpoint's metadata ``metrics``, so ``docs/checkpoints.md`` is made from the files.
+    A causal fit also records ``phi_mean`` (the constant of ``shaping="constant"``): on
+    the task's committed sample when the checkout has one, else on the fitting data.
     """
     from potentials.export import checkpoint_stem, write_checkpoint
     from potentials.normalisation import normalise
@@ -219,8 +228,15 @@ def fit(
     metrics = evaluate_checkpoint(weights, tr, scale, gamma)
     with disk_full_is_user_error(run_dir / "evaluation.json"):
         (run_dir / "evaluation.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    # Second write: the same weights with the evaluation in the metadata.
-    write_checkpoint(out, **kw, metrics={"evaluation": metrics, "command": command})
+    extra = {}
+    if method_name == CONSTANT_SOURCE:
+        from confounded_envs.checkpoints import load_checkpoint
+        from potentials.phi_mean import phi_mean_of
+
+        phi_mean, phi_mean_data = phi_mean_of(load_checkpoint(weights), tr)
+        extra = {"phi_mean": phi_mean, "phi_mean_data": phi_mean_data}
+    # Second write: the same weights with the evaluation (and phi_mean) in the metadata.
+    write_checkpoint(out, **kw, metrics={"evaluation": metrics, "command": command}, **extra)
     return weights, metrics
 
 

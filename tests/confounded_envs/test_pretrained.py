@@ -81,3 +81,17 @@ def test_checkpoints_doc_is_regenerated_from_the_registry():
         "docs/checkpoints.md is stale: run python -m potentials.checkpoint_report "
         "--out docs/checkpoints.md"
     )
+
+
+@pytest.mark.parametrize("env_id", CAUSAL)
+def test_causal_phi_mean_is_the_mean_potential_on_the_committed_sample(env_id):
+    """The constant of shaping="constant", as scripts/add_phi_mean.py recorded it."""
+    ckpt = load_checkpoint(package_registry().checkpoints[(env_id, "causal")].path)
+    meta = ckpt.metadata
+    name = package_registry().tasks[meta.base_id].name
+    assert meta.phi_mean_data == f"tests/data/{name}_sample.npz"
+    obs = np.load(DATA / f"{name}_sample.npz")["obs"]
+    phi = MLPPotential(ckpt)(Mask.create(meta.mask, obs_dim=meta.base_obs_dim).split(obs)[0])
+    assert meta.phi_mean == pytest.approx(float(np.mean(phi.astype(np.float64))), rel=1e-9)
+    env = gym.make(env_id, shaping="constant")
+    assert env.reset(seed=0)[1]["potential"] == meta.phi_mean

@@ -142,3 +142,13 @@ def test_disk_full_in_checkpoint_removes_the_partial_files(
     weights = tmp_path / ID / "causal.safetensors"
     assert "disk full" in err and str(weights) in err
     assert not weights.exists() and not weights.with_suffix(".json").exists()
+
+
+@pytest.mark.parametrize("argv", [["--method", "constant"], _cmd("out", method="constant")])
+def test_constant_is_never_fitted(argv, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert "method 'constant' is never fitted: it is derived from the causal checkpoint" in err
+    assert not list(tmp_path.iterdir())

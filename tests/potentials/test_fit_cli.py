@@ -4,6 +4,7 @@ checkpoint through ``gym.make(ID, shaping=...)``."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -11,6 +12,9 @@ import pytest
 import yaml
 
 import confounded_envs
+from confounded_envs.checkpoints import load_checkpoint
+from confounded_envs.masks import Mask
+from confounded_envs.potential import MLPPotential
 from potentials.fit import main, parse_args
 
 ID = "ConfoundedHopper-v5-mask2"
@@ -61,6 +65,16 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
     assert meta["method"] == method and meta["datasets"] == tiny_levels
     assert meta["mask"] == [2] and meta["obs_dim"] == 10
     assert meta["hyperparameters"]["seed"] == 0
+    if method == "causal":  # the constant of shaping="constant", on the committed sample
+        assert meta["phi_mean_data"] == "tests/data/hopper_sample.npz"
+        obs = np.load(Path(__file__).parents[1] / "data" / "hopper_sample.npz")["obs"]
+        pot = MLPPotential(load_checkpoint(out / ID / "causal.safetensors"))
+        phi = pot(Mask.create([2], obs_dim=11).split(obs)[0]).astype(np.float64)
+        assert meta["phi_mean"] == pytest.approx(float(phi.mean()), rel=1e-12)
+        env = gym.make(ID, shaping="constant", checkpoint_dir=out)
+        assert env.reset(seed=0)[1]["potential"] == meta["phi_mean"]
+    else:
+        assert meta["phi_mean"] is None
     for env in (
         gym.make(ID, shaping=method, checkpoint_dir=out),
         gym.make(ID, shaping=method, registry=reg),
