@@ -30,6 +30,7 @@ from confounded_envs.argparsing import (
 from confounded_envs.benchmark.config import (
     ARMS,
     ENGINES,
+    INVARIANT_ARMS,
     PRECISIONS,
     SACConfig,
     check_arm,
@@ -185,7 +186,11 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "--beta", type=finite_float, default=None, help="PBRS scale (default: the paper's per task)"
     )
     g.add_argument(
-        "--gamma-pbrs", type=unit_interval, default=1.0, help="PBRS discount of the potential"
+        "--gamma-pbrs",
+        type=unit_interval,
+        default=None,
+        help="PBRS discount of the potential; refused with causal-invariant, whose discount "
+        "is SAC's gamma (default: 1.0)",
     )
     g.add_argument(
         "--frame-stack", type=positive_int, default=4, help="k of the framestack baseline"
@@ -333,6 +338,17 @@ def _require(module: str, message: str) -> None:
         raise UserError(message)
 
 
+def _check_gamma_pbrs(gamma_pbrs: float | None, methods: list[str]) -> None:
+    """``--gamma-pbrs`` with an invariant arm, refused before anything is built."""
+    invariant = [m for m in methods if m in INVARIANT_ARMS]
+    if gamma_pbrs is not None and invariant:
+        raise UserError(
+            f"--gamma-pbrs {gamma_pbrs} cannot be given with method {invariant[0]}: that arm "
+            f"sets gamma_pbrs to SAC's gamma ({_D.gamma}); drop --gamma-pbrs, or give it in "
+            f"a command without {invariant[0]}"
+        )
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     executors = _import("executors")
     plan = _import("plan")
@@ -349,9 +365,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         policy_frequency=args.policy_frequency,
         residual_blocks=args.residual_blocks,
     )
+    methods = [m for group in args.methods or [["none"]] for m in group]
+    _check_gamma_pbrs(args.gamma_pbrs, methods)
     jobs = plan.plan_jobs(
         parse_list(args.env),
-        [m for group in args.methods or [["none"]] for m in group],
+        methods,
         args.seeds,
         total_steps=args.steps,
         eval_every=args.eval_every,
@@ -359,7 +377,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         snapshot_every=args.snapshot_every,
         frame_stack=args.frame_stack,
         beta=args.beta,
-        gamma_pbrs=args.gamma_pbrs,
+        gamma_pbrs=1.0 if args.gamma_pbrs is None else args.gamma_pbrs,
         max_episode_steps=args.max_episode_steps,
         checkpoint_dir=args.checkpoint_dir,
         registry=args.registry,

@@ -27,6 +27,8 @@ __all__ = [
     "ARMS",
     "METHOD_ORDER",
     "DISPLAY",
+    "INVARIANT_ARMS",
+    "shaping_of",
     "SHAPING_METHODS",
     "SACConfig",
     "RunConfig",
@@ -38,20 +40,31 @@ __all__ = [
 ]
 
 BASELINE = "none"
-# The rows of the paper's tables: unshaped SAC on the masked env ("none"), the three
-# shaped variants, SAC on the unmasked base env ("full") and the memory baseline.
-# Not confounded_envs.SHAPING_METHODS: those are the potentials a shaped env can load.
-ARMS = (BASELINE, *SHAPING_METHODS, "full", "framestack")
-# The paper's column order, then anything else (e.g. your own algorithm) alphabetically.
-METHOD_ORDER = ("full", "none", "cql", "trex", "framestack", "causal")
+# The arms, each with its display name, in the order the runner lists them: unshaped
+# SAC on the masked env ("none"), the shaped variants (confounded_envs.SHAPING_METHODS,
+# "constant" among them: phi = c, the alive-bonus control), "causal-invariant" (causal
+# shaping policy-invariant under SAC's discount), SAC on the unmasked base env ("full",
+# the confounding gap's reference) and the memory baseline. docs/benchmark.md, "Control
+# arms", says what each control isolates.
 DISPLAY = {
-    "full": "Full State SAC",
-    "none": "SAC Baseline",
+    BASELINE: "SAC Baseline",
+    "causal": "Causal PBRS",
     "cql": "CQL PBRS",
     "trex": "T-REX PBRS",
+    "constant": "Constant PBRS",
+    "causal-invariant": "Causal PBRS (invariant)",
+    "full": "Full State SAC",
     "framestack": "Frame-stack SAC",
-    "causal": "Causal PBRS",
 }
+ARMS = tuple(DISPLAY)
+# The paper's column order, the controls just before causal, then anything else (e.g.
+# your own algorithm) alphabetically.
+METHOD_ORDER = (
+    "full", "none", "cql", "trex", "framestack", "constant", "causal-invariant", "causal",
+)  # fmt: skip
+# Arms trained on another arm's potential with gamma_pbrs = SAC's gamma (so the shaping
+# is policy-invariant under SAC's discount): arm -> the shaping its env loads.
+INVARIANT_ARMS = {"causal-invariant": "causal"}
 # The engines that train the protocol's SAC (benchmark/engines/); see docs/benchmark.md.
 ENGINES = ("sb3", "batched")
 PRECISIONS = ("fp32", "bf16")
@@ -106,6 +119,13 @@ def check_arm(method: str) -> str:
     if method not in ARMS:
         raise UserError(f"unknown method {method!r}; choose from {', '.join(ARMS)}")
     return method
+
+
+def shaping_of(method: str) -> str | None:
+    """The ``shaping=`` of arm ``method``'s training env (None: it trains unshaped)."""
+    if method in INVARIANT_ARMS:
+        return INVARIANT_ARMS[method]
+    return method if method in SHAPING_METHODS else None
 
 
 def order_methods(methods: Iterable[str]) -> list[str]:
@@ -170,7 +190,9 @@ class RunConfig:
         eval_episodes: deterministic episodes per evaluation.
         snapshot_every: save model + replay buffer every this many steps (and at the end).
         frame_stack: observations stacked by the ``framestack`` baseline.
-        beta, gamma_pbrs: PBRS scale (``None``: the paper's value) and discount.
+        beta, gamma_pbrs: PBRS scale (``None``: the paper's value) and discount; an arm
+            of :data:`INVARIANT_ARMS` gets ``sac.gamma`` (any other value but the
+            default 1.0 is refused).
         max_episode_steps: override the env's episode limit (tests, quick checks).
         checkpoint_dir, registry: where the shaping potentials are found.
         out: root of the results tree.
@@ -209,6 +231,7 @@ class RunConfig:
             self.sac = SACConfig(**self.sac)
         check_arm(self.method)
         self._check_engine()
+        self._invariant_gamma()
         if not 0 <= self.seed < MAX_TRAIN_SEED:
             raise UserError(f"seed must be in [0, 2**31), got {self.seed}")
         for name in ("total_steps", "eval_every", "eval_episodes", "snapshot_every"):
@@ -237,6 +260,18 @@ class RunConfig:
                 "method 'framestack' runs on --engine sb3 only (the batched engine stacks "
                 "no frames); run it in its own command with --engine sb3"
             )
+
+    def _invariant_gamma(self) -> None:
+        """An invariant arm's gamma_pbrs is SAC's gamma, by definition of the arm."""
+        if self.method not in INVARIANT_ARMS:
+            return
+        # 1.0 is the field's default, i.e. not set: a CLI --gamma-pbrs is refused earlier.
+        if self.gamma_pbrs not in (1.0, self.sac.gamma):
+            raise UserError(
+                f"method {self.method!r} sets gamma_pbrs to SAC's gamma ({self.sac.gamma}); "
+                f"drop gamma_pbrs={self.gamma_pbrs} (or train 'causal' with it)"
+            )
+        self.gamma_pbrs = self.sac.gamma
 
     @property
     def mutable_fields(self) -> tuple[str, ...]:

@@ -1,7 +1,10 @@
 """The envs of the protocol: what each method trains on, and what it is evaluated on.
 
 Every method is evaluated on the *unshaped* reward: the eval env of a shaped
-method is the same confounded ID with ``shaping=None``. ``full`` trains and
+method is the same confounded ID with ``shaping=None``. ``constant`` trains with
+``shaping="constant"``, ``causal-invariant`` with the causal potential at
+``gamma_pbrs`` = SAC's gamma (see :func:`~confounded_envs.benchmark.config.shaping_of`).
+``full`` trains and
 evaluates on the unmasked base task; ``framestack`` on the masked env with the
 last ``k`` observations stacked and flattened (a memory baseline standing in
 for the paper's Recurrent SAC, which SB3 does not have).
@@ -17,7 +20,13 @@ import numpy as np
 from gymnasium.wrappers import FlattenObservation, FrameStackObservation
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs, also in worker processes)
-from confounded_envs.benchmark.config import SHAPING_METHODS, RunConfig, check_arm
+from confounded_envs.benchmark.config import (
+    INVARIANT_ARMS,
+    RunConfig,
+    SACConfig,
+    check_arm,
+    shaping_of,
+)
 from confounded_envs.errors import UserError
 from confounded_envs.registry import package_registry, parse_confounded_id
 from confounded_envs.wrappers import PotentialShapedReward
@@ -85,20 +94,27 @@ def make_env(
     frame_stack: int = 4,
     max_episode_steps: int | None = None,
     beta: float | None = None,
-    gamma_pbrs: float = 1.0,
+    gamma_pbrs: float | None = None,
     checkpoint_dir: str | None = None,
     registry: str | None = None,
 ) -> gym.Env:
-    """The env ``method`` sees on ``env_id``; ``shaped=False`` drops the PBRS term."""
+    """The env ``method`` sees on ``env_id``; ``shaped=False`` drops the PBRS term.
+
+    ``gamma_pbrs`` None is the arm's own: SAC's default gamma for an invariant arm,
+    else 1.0 (the paper's).
+    """
     check_arm(method)
     kwargs: dict[str, Any] = {}
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = max_episode_steps
     if method == "full":
         return Float32Observation(_make_base(base_id_of(env_id), **kwargs))
-    if shaped and method in SHAPING_METHODS:
+    shaping = shaping_of(method)
+    if shaped and shaping is not None:
+        if gamma_pbrs is None:
+            gamma_pbrs = SACConfig().gamma if method in INVARIANT_ARMS else 1.0
         kwargs.update(
-            shaping=method,
+            shaping=shaping,
             beta=beta,
             gamma_pbrs=gamma_pbrs,
             checkpoint_dir=checkpoint_dir,
@@ -169,13 +185,16 @@ def shaping_info(env: gym.Env) -> dict[str, Any]:
     Read from the env's own potential (the file ``gym.make`` loaded and the sha256 it was
     verified against), never looked up again: a second lookup could find another file.
     """
-    from confounded_envs.potential import MLPPotential
+    from confounded_envs.potential import ConstantPotential, MLPPotential
 
     shaper = _find_shaper(env)
     if shaper is None:
         return {"shaped": False}
     info: dict[str, Any] = {"shaped": True, "beta": shaper.beta, "gamma_pbrs": shaper.gamma}
     potential = shaper.potential
-    if isinstance(potential, MLPPotential):
+    if isinstance(potential, ConstantPotential):
+        # c, and the causal checkpoint whose phi_mean it is (None when c was given).
+        info["constant"] = potential.value
+    if isinstance(potential, (MLPPotential, ConstantPotential)) and potential.source:
         info.update(potential_path=str(potential.source), potential_sha256=potential.sha256)
     return info

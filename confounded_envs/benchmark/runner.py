@@ -135,6 +135,8 @@ def check_compatible(
     diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
     if saved.get("applied", {}).get("potential_sha256") != applied.get("potential_sha256"):
         diff.append("potential (checkpoint file changed)")
+    if saved.get("applied", {}).get("constant") != applied.get("constant"):
+        diff.append("the constant potential's c")
     was = saved.get("engine_applied", {}).get("precision_applied")
     now = (engine or {}).get("precision_applied")
     if was is not None and was != now:

@@ -147,6 +147,30 @@ def test_units_group_seeds_by_observation_size_and_split_for_workers(tmp_path):
     assert sorted(len(u) for u in make_units(masked, workers=1, max_seeds=2)) == [1, 2, 2]
 
 
+def test_control_arms_share_the_masked_process_and_train_batched(tmp_path):
+    """constant and causal-invariant see the masked observation: one process with none;
+    full (the base task's observation) gets its own."""
+    from confounded_envs.registry import package_registry
+
+    arms = ["none", "constant", "causal-invariant"]
+    cfgs = [_cfg(tmp_path, method=m) for m in [*arms, "full"]]
+    units = make_units(cfgs, workers=1)
+    assert sorted([c.method for c in u] for u in units) == [["full"], arms]
+    for unit in units:
+        assert [r.status for r in run_unit(unit)] == ["finished"] * len(unit)
+    applied = {c.method: json.loads((_run_dir(c) / "config.json").read_text()) for c in cfgs}
+    causal = package_registry().checkpoints[(ENV, "causal")]
+    constant = applied["constant"]["applied"]
+    assert constant["constant"] == pytest.approx(268.18, abs=0.01) and constant["beta"] == 0.1
+    assert constant["gamma_pbrs"] == 1.0 and constant["potential_sha256"] == causal.sha256
+    invariant = applied["causal-invariant"]["applied"]
+    assert invariant["gamma_pbrs"] == 0.99 and invariant["potential_sha256"] == causal.sha256
+    assert applied["full"]["applied"] == {"shaped": False}
+    for c in cfgs:
+        lines = (_run_dir(c) / "eval.csv").read_text().splitlines()
+        assert [line.split(",")[0] for line in lines[1:]] == ["50", "100", "150"]
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [

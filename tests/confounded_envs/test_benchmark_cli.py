@@ -62,6 +62,7 @@ def _run(*extra: str, env: str = ENV) -> list[str]:
         _run("--shaping", "nonsense"),
         _run("--shaping", "none,recurrent"),
         _run("--gamma-pbrs", "2"),
+        _run("--shaping", "causal-invariant", "--gamma-pbrs", "1"),
         _run("--beta", "nan"),
         _run("--learning-starts", "-1"),
         _run("--policy-lr", "0"),
@@ -96,6 +97,11 @@ def test_bad_input_is_one_error_line_and_exit_2(argv, capsys, no_training, tmp_p
         (_run(env="Hopper-v5"), "not a confounded env ID: method 'none' trains on a masked"),
         (_run("--shaping", "nonsense"), "unknown method 'nonsense'; choose from none, causal"),
         (_run("--device", "tpu"), "argument --device: 'tpu' is not a torch device"),
+        (
+            _run("--shaping", "none,causal-invariant", "--gamma-pbrs", "0.99"),
+            "--gamma-pbrs 0.99 cannot be given with method causal-invariant: that arm sets "
+            "gamma_pbrs to SAC's gamma (0.99)",
+        ),
         (["summarize", "NO_SUCH_DIR"], "NO_SUCH_DIR: no such results directory"),
         (["summarize", ".", "--confidence", "2"], "must be a number in (0, 1), got '2'"),
         (["summarize", ".", "--ref-minari", "no/such-v0"], "--ref-minari no/such-v0: no local"),
@@ -143,6 +149,33 @@ def test_a_base_task_is_refused_for_every_method_but_full(tmp_path):
 def test_one_arm_check_everywhere(make):
     with pytest.raises(UserError, match=r"unknown method 'recurrent'; choose from none, causal"):
         make("recurrent")
+
+
+def test_arm_names_display_names_and_order_agree():
+    from confounded_envs.benchmark.config import ARMS, DISPLAY, METHOD_ORDER, order_methods
+    from confounded_envs.registry import SHAPING_METHODS
+
+    assert set(ARMS) == set(DISPLAY) == set(METHOD_ORDER) and len(METHOD_ORDER) == len(ARMS)
+    assert set(SHAPING_METHODS) < set(ARMS)  # every shaping is an arm ("constant" too)
+    assert order_methods(["causal", "constant", "none", "causal-invariant"]) == [
+        "none", "constant", "causal-invariant", "causal",
+    ]  # fmt: skip
+
+
+def test_invariant_arm_takes_sacs_gamma_and_refuses_another(tmp_path):
+    from confounded_envs.benchmark.config import SACConfig
+    from confounded_envs.wrappers import PotentialShapedReward
+
+    (job,) = plan_jobs([ENV], ["causal-invariant"], [0], out=tmp_path, gamma_pbrs=1.0)
+    assert job.gamma_pbrs == 0.99
+    cfg = RunConfig(ENV, "causal-invariant", 0, sac=SACConfig(gamma=0.95))
+    assert cfg.gamma_pbrs == 0.95
+    with pytest.raises(UserError, match="sets gamma_pbrs to SAC's gamma"):
+        RunConfig(ENV, "causal-invariant", 0, gamma_pbrs=0.5)
+    env = make_env(ENV, "causal-invariant")
+    while not isinstance(env, PotentialShapedReward):
+        env = env.env
+    assert env.gamma == 0.99 and env.potential.metadata.method == "causal"
 
 
 def test_preflight_builds_each_train_env_once(monkeypatch, tmp_path):

@@ -55,6 +55,8 @@ def checkpoint_dir(tmp_path):
         obs_std=[1.0] * 10,
         reward_normalisation={},
         gamma=0.99,
+        phi_mean=1.5,  # the c of the 'constant' arm
+        phi_mean_data="test",
     )
     directory = tmp_path / "ckpts"
     save_checkpoint(directory / ENV / "causal", tensors, meta)
@@ -65,7 +67,9 @@ def _eval(run_dir) -> pd.DataFrame:
     return pd.read_csv(run_dir / "eval.csv")
 
 
-@pytest.mark.parametrize("method", ["none", "causal", "full", "framestack"])
+@pytest.mark.parametrize(
+    "method", ["none", "causal", "constant", "causal-invariant", "full", "framestack"]
+)
 def test_runner_trains_and_evaluates_each_method(tmp_path, checkpoint_dir, method):
     cfg = RunConfig(
         ENV, method, 0, out=str(tmp_path / "runs"), checkpoint_dir=str(checkpoint_dir), **TINY
@@ -83,10 +87,17 @@ def test_runner_trains_and_evaluates_each_method(tmp_path, checkpoint_dir, metho
     assert len(train) > 0 and train["timesteps"].is_monotonic_increasing
     saved = json.loads((run_dir / "config.json").read_text())
     assert saved["sac"]["q_lr"] == 1e-3 and saved["method"] == method
-    if method == "causal":
+    if method in ("causal", "causal-invariant"):
         # Trained on the shaped reward (paper's beta for Hopper), logged with the true one.
         assert saved["applied"]["beta"] == 0.1 and saved["applied"]["potential_sha256"]
         assert not np.allclose(train["return"], train["shaped_return"])
+        gamma = 0.99 if method == "causal-invariant" else 1.0  # invariant: SAC's gamma
+        assert saved["applied"]["gamma_pbrs"] == saved["gamma_pbrs"] == gamma
+    elif method == "constant":
+        # phi = c = 1.5: an episode's shaping is 0, or -beta c when it ended in a fall.
+        assert saved["applied"]["constant"] == 1.5 and saved["applied"]["beta"] == 0.1
+        gap = train["shaped_return"] - train["return"]
+        assert np.all(np.isclose(gap, 0.0, atol=1e-5) | np.isclose(gap, -0.15, atol=1e-5))
     else:
         assert saved["applied"] == {"shaped": False}
         assert np.allclose(train["return"], train["shaped_return"])

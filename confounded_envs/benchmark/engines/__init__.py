@@ -27,7 +27,8 @@ __all__ = ["Unit", "make_units", "run_unit", "run_job", "MAX_SEEDS_PER_PROCESS"]
 
 Unit = list[RunConfig]
 MAX_SEEDS_PER_PROCESS = 10
-# Arms that see the masked observation; 'full' sees the base task's (a larger one).
+# Arms that see the base task's observation (a larger one); every other arm, the
+# controls 'constant' and 'causal-invariant' included, sees the masked one.
 _FULL_SIZED = ("full",)
 
 
@@ -42,7 +43,9 @@ def _resume_step(cfg: RunConfig) -> int:
 def _group_key(cfg: RunConfig) -> str:
     """Jobs with equal keys may share a batched process: all settings but seed and arm."""
     d = cfg.to_dict()
-    for k in ("seed", "method", "keep_buffers"):
+    # gamma_pbrs too: the shaping lives in each seed's own env, and an invariant arm's
+    # differs from the other arms' by definition (they still share one process).
+    for k in ("seed", "method", "keep_buffers", "gamma_pbrs"):
         d.pop(k)
     d["obs"] = "full" if cfg.method in _FULL_SIZED else "masked"
     d["resume_at"] = _resume_step(cfg)  # lockstep: a process's seeds continue from one step
