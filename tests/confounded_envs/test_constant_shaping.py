@@ -166,3 +166,15 @@ def test_bad_constant_is_one_line(kwargs, message):
     with pytest.raises(UserError, match=message) as e:
         gym.make(ID, **kwargs)
     assert "\n" not in str(e.value)
+
+
+def test_the_docs_alive_bonus_is_the_registrys():
+    """docs/benchmark.md's figures on Hopper-mask2, from phi_mean and the registry's beta."""
+    from pathlib import Path
+
+    beta = package_registry().tasks["Hopper-v5"].beta["causal"]
+    bonus = beta * (1 - 0.99) * _phi_mean()
+    doc = (Path(__file__).parents[2] / "docs" / "benchmark.md").read_text()
+    assert f"phi_mean` is {_phi_mean():.2f}" in doc
+    assert f"= {bonus:.3f}` a step: {100 * bonus:.0f}% of Hopper's healthy reward" in doc
+    assert f"fall penalty `beta c = {beta * _phi_mean():.1f}`" in doc
