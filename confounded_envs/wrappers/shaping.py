@@ -65,6 +65,10 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ``info["shaping_reward"]`` the added term, so a learner trained on the
     shaped reward can still log the true return; ``info["potential"]`` is
     ``phi`` of the returned observation (0 after termination).
+    ``info["original_return"]`` is the true return of the episode so far: on the step
+    that ends it, the episode's true total. Episode-statistics tools
+    (``RecordEpisodeStatistics``, SB3's ``Monitor``) sum the *shaped* reward; log this
+    key beside them (``Monitor(env, info_keywords=("original_return",))``).
 
     Args:
         env: the env to shape.
@@ -98,6 +102,7 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.env_id = env_id or env_name(env)
         self._phi = 0.0
         self._t = 0  # steps since reset, for the error message
+        self._return = 0.0  # the true return since reset
         # Potentials that can score one row directly skip the batch round trip.
         self._row = getattr(self.potential, "row", None)
 
@@ -110,8 +115,10 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
         self._t = 0
+        self._return = 0.0
         self._phi = self._phi_of(obs)
         info["potential"] = self._phi
+        info["original_return"] = self._return
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -123,7 +130,9 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         phi_next = 0.0 if terminated else self._phi_of(obs)
         shaping = self.beta * (self.gamma * phi_next - self._phi)
         self._phi = phi_next
+        self._return += float(reward)
         info["original_reward"] = reward
         info["shaping_reward"] = shaping
         info["potential"] = phi_next
+        info["original_return"] = self._return
         return obs, float(reward) + shaping, terminated, truncated, info

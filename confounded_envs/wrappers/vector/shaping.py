@@ -29,6 +29,10 @@ class VectorPotentialShapedReward(VectorWrapper):
     :class:`~confounded_envs.wrappers.shaping.NonFinitePotentialError`, naming the
     env, the sub-env, its step and its observation, as the single-env wrapper does.
 
+    ``info["original_return"]`` holds each sub-env's true return so far: on the step
+    where it terminates or truncates, the episode's total; under ``NEXT_STEP`` it is 0
+    again on the step that only resets the sub-env.
+
     Example:
         >>> import gymnasium as gym
         >>> envs = VectorPotentialShapedReward(gym.make_vec("Hopper-v5", 2), lambda o: o[0])
@@ -55,6 +59,7 @@ class VectorPotentialShapedReward(VectorWrapper):
         self.autoreset_mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._phi = np.zeros(self.num_envs)
         self._just_done = np.zeros(self.num_envs, dtype=bool)
+        self._return = np.zeros(self.num_envs)  # each sub-env's true return since its reset
         self._all = np.ones(self.num_envs, dtype=bool)  # the info "_key" masks: every sub-env
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
@@ -64,6 +69,7 @@ class VectorPotentialShapedReward(VectorWrapper):
         obs, info = self.env.reset(**kwargs)
         rows = np.ones(self.num_envs, dtype=bool) if reset_mask is None else reset_mask
         self._t[rows] = 0
+        self._return[rows] = 0.0
         phi = self._checked(self.potential(obs), obs, rows)
         if reset_mask is None:
             self._phi = phi
@@ -72,6 +78,8 @@ class VectorPotentialShapedReward(VectorWrapper):
             self._phi = np.where(reset_mask, phi, self._phi)
             self._just_done &= ~reset_mask
         info["potential"] = self._phi.copy()
+        info["original_return"] = self._return.copy()
+        info["_original_return"] = self._all
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -95,6 +103,14 @@ class VectorPotentialShapedReward(VectorWrapper):
         if same_step:
             phi_next = np.where(trunc, phi_final, phi_next)
         shaping = self.beta * (self.gamma * phi_next - self._phi)
+        # The true return: rows that only reset now (NEXT_STEP) start again at 0; in
+        # SAME_STEP a finished row reports its total now and starts at 0 next step.
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._return[self._just_done] = 0.0
+        self._return += np.asarray(reward, dtype=np.float64)
+        episode_return = self._return.copy()
+        if same_step:
+            self._return[done] = 0.0
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             shaping = np.where(self._just_done, 0.0, shaping)  # this step only reset them
             self._just_done = done
@@ -106,7 +122,9 @@ class VectorPotentialShapedReward(VectorWrapper):
         # phi of the returned observation, as the single-env wrapper reports it (for
         # SAME_STEP rows that finished, that is the reset observation).
         info["potential"] = np.where(done, phi_obs, phi_next) if same_step else phi_next
+        info["original_return"] = episode_return
         info["_original_reward"] = info["_shaping_reward"] = info["_potential"] = self._all
+        info["_original_return"] = self._all
         return obs, reward + shaping, term, trunc, info
 
     def _checked(
