@@ -158,7 +158,8 @@ def arms(tmp_path):
 def test_summarize_compares_every_arm_with_none_and_causal_with_constant(arms):
     s = summarize(arms, opts=SummaryOptions(reps=300), plots=False)
     c = s.comparisons[s.comparisons["metric"] == "auc"].set_index(["arm", "vs"])
-    assert list(c.index) == [("full", "none"), ("causal", "none"), ("constant", "none"),
+    # METHOD_ORDER: full, none, ..., the controls, causal; then causal against constant.
+    assert list(c.index) == [("full", "none"), ("constant", "none"), ("causal", "none"),
                              ("causal", "constant")]  # fmt: skip
     cn = c.loc[("causal", "none")]
     # Pooled 30, 50, 10, 20: differences sum(a) - 55 are 25, -15, -5, 5, 15, -25.
