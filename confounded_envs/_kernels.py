@@ -9,25 +9,24 @@ compiled call (numba's ``np.dot`` needs scipy's BLAS); on the benchmark's twin
 4x128 nets it took 20 us for 8 rows against 36 us for the numpy path.
 Both are tested to agree with the numpy path, which is used without numba
 (or, for batches, without scipy).
+
+numba and scipy load (and the kernels compile, from numba's cache) when a potential
+first asks for ``heads_row`` or ``heads_batch``, not at ``import confounded_envs``:
+together they cost about 0.8 s, paid by every process that imports the package (each
+``AsyncVectorEnv`` worker among them), most of which never evaluate a potential.
 """
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-numba: ModuleType | None
-try:
-    import numba
-except ImportError:  # pragma: no cover - numba is a dependency, but stay usable without it
-    numba = None
-
 __all__ = ["HAVE_NUMBA", "heads_batch", "heads_row"]
 
-HAVE_NUMBA = numba is not None
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 
 
 def _heads_row(x, w1, b1, ws, bs, wo, bo, use_min):  # pragma: no cover - compiled
@@ -64,10 +63,6 @@ def _heads_row(x, w1, b1, ws, bs, wo, bo, use_min):  # pragma: no cover - compil
     return acc
 
 
-# Typed as plain callables: numba's Dispatcher is an implementation detail here.
-heads_row: Callable[..., Any] | None = (
-    numba.njit(cache=True, fastmath=False)(_heads_row) if numba is not None else None
-)
 
 
 def _relu_bias(h, b, offset):  # pragma: no cover - compiled
@@ -109,7 +104,36 @@ def _has_scipy_blas() -> bool:
     return True
 
 
-heads_batch: Callable[..., Any] | None = None
-if numba is not None and _has_scipy_blas():
+def _compile_row() -> Callable[..., Any] | None:
+    if not HAVE_NUMBA:  # pragma: no cover - numba is a dependency, but stay usable without it
+        return None
+    import numba
+
+    return numba.njit(cache=True, fastmath=False)(_heads_row)
+
+
+def _compile_batch() -> Callable[..., Any] | None:
+    if not HAVE_NUMBA or not _has_scipy_blas():
+        return None
+    import numba
+
+    global _relu_bias_c
     _relu_bias_c = numba.njit(cache=True)(_relu_bias)
-    heads_batch = numba.njit(cache=True)(_heads_batch)
+    return numba.njit(cache=True)(_heads_batch)
+
+
+_relu_bias_c: Any = None  # the compiled _relu_bias that _heads_batch calls
+_LAZY = {"heads_row": _compile_row, "heads_batch": _compile_batch}
+
+
+def __getattr__(name: str) -> Any:
+    """``heads_row`` / ``heads_batch``: compiled on first use, then plain module globals.
+
+    Typed as plain callables (or None without numba, or for batches without scipy's BLAS):
+    numba's Dispatcher is an implementation detail here.
+    """
+    if name in _LAZY:
+        value = _LAZY[name]()
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
