@@ -123,6 +123,9 @@ def _compile_batch() -> Callable[..., Any] | None:
 
 
 _relu_bias_c: Any = None  # the compiled _relu_bias that _heads_batch calls
+# Declared, not bound: the first read goes to __getattr__, which binds them.
+heads_row: Callable[..., Any] | None
+heads_batch: Callable[..., Any] | None
 _LAZY = {"heads_row": _compile_row, "heads_batch": _compile_batch}
 
 
