@@ -63,8 +63,6 @@ def _heads_row(x, w1, b1, ws, bs, wo, bo, use_min):  # pragma: no cover - compil
     return acc
 
 
-
-
 def _relu_bias(h, b, offset):  # pragma: no cover - compiled
     """In place: ``h = relu(h + b[offset:offset + H])``, NaN kept (as np.maximum)."""
     for r in range(h.shape[0]):

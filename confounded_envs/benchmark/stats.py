@@ -163,9 +163,7 @@ def _aggregates(*per_env: np.ndarray) -> np.ndarray:
     )
 
 
-def rliable_interval(
-    data: Any, metric: Any, reps: int, confidence: float, seed: int
-) -> np.ndarray:
+def rliable_interval(data: Any, metric: Any, reps: int, confidence: float, seed: int) -> np.ndarray:
     """rliable's stratified-bootstrap interval of ``metric`` on ``data`` (one task's scores,
     or a tuple of them), shape ``(2, ...)``: lower and upper bounds.
 
