@@ -13,7 +13,7 @@ from confounded_envs.benchmark import ResultWriter
 
 SCRIPT = Path(__file__).parents[2] / "benchmarks" / "learning_check.py"
 PLAN = Path(__file__).parents[2] / "docs" / "results" / "plan_learning_check.yaml"
-REF, GATED, BESIDE = "sb3", "batched-bf16", "batched-bf16-pf2"
+REF, GATED, BESIDE = "sb3", "batched-fp32", "batched-fp32-pf2"
 
 
 @pytest.fixture(scope="module")

@@ -144,7 +144,8 @@ def test_killed_run_resumes_from_checkpoint(minari_tmp, tmp_path):
     proc.wait()
     killed_at = json.loads(state.read_text())["timesteps"]
     assert 100 <= killed_at < 500, "the run should have been killed mid-training"
-    out = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    # The timeout only catches a hang: on a loaded 2-core machine the resume took > 120 s.
+    out = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert f"resuming Hopper-v5 from {killed_at} steps" in out.stdout
     assert json.loads(state.read_text())["timesteps"] == 500
