@@ -15,6 +15,7 @@ from typing import Any
 
 from confounded_envs.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from confounded_envs.errors import UserError
+from confounded_envs.ids import confounded_id, parse_confounded_id
 from confounded_envs.masks import Mask, validate_mask
 from confounded_envs.potential import FunctionPotential, MLPPotential
 from confounded_envs.registration import (
@@ -27,8 +28,6 @@ from confounded_envs.registry import (
     SHAPING_METHODS,
     CheckpointNotFoundError,
     RegistryError,
-    confounded_id,
-    parse_confounded_id,
 )
 from confounded_envs.wrappers import MaskObservation, PotentialShapedReward
 from confounded_envs.wrappers.shaping import NonFinitePotentialError

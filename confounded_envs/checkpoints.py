@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from confounded_envs.errors import UserError, is_int, is_number
+from confounded_envs.ids import parse_confounded_id
 
 __all__ = [
     "CheckpointError",
@@ -120,7 +121,6 @@ def _check_vector(data: dict[str, Any], key: str, source: str, positive: bool) -
 def _check_mask(data: dict[str, Any], source: str) -> None:
     """The mask, the two sizes and the env ID must tell one story: a potential fitted on
     other hidden dims would load for an env of the same size and shape wrongly."""
-    from confounded_envs.registry import parse_confounded_id  # registry imports this module
 
     mask, obs_dim, base_dim = data["mask"], data["obs_dim"], data["base_obs_dim"]
     if len(set(mask)) != len(mask) or any(not 0 <= d < base_dim for d in mask):

@@ -27,6 +27,7 @@ from gymnasium.envs.registration import load_env_creator
 
 from confounded_envs.checkpoints import Checkpoint, load_checkpoint
 from confounded_envs.errors import UserError, is_int
+from confounded_envs.ids import confounded_id
 from confounded_envs.masks import validate_mask
 from confounded_envs.potential import ConstantPotential, MLPPotential, Potential, as_potential
 from confounded_envs.registry import (
@@ -36,7 +37,6 @@ from confounded_envs.registry import (
     SHAPING_METHODS,
     CheckpointNotFoundError,
     TaskEntry,
-    confounded_id,
     find_checkpoint,
     fit_command,
     package_registry,

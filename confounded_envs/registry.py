@@ -36,19 +36,17 @@ from __future__ import annotations
 
 import functools
 import os
-import re
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import yaml
 
 from confounded_envs.checkpoints import checkpoint_paths, sha256_file
 from confounded_envs.errors import UserError, is_int, is_number
-from confounded_envs.masks import mask_from_suffix, mask_to_suffix
+from confounded_envs.masks import mask_from_suffix
 
 __all__ = [
     "SHAPING_METHODS",
@@ -66,8 +64,6 @@ __all__ = [
     "Registry",
     "load_registry",
     "package_registry",
-    "confounded_id",
-    "parse_confounded_id",
     "find_checkpoint",
     "add_checkpoint_entry",
     "fit_command",
@@ -103,35 +99,6 @@ class RegistryError(UserError):
 
 class RegistryNotFoundError(FileNotFoundError, RegistryError):
     """A registry file that was named (argument or environment variable) does not exist."""
-
-
-def confounded_id(base_id: str, mask: tuple[int, ...] | list[int]) -> str:
-    """``("Hopper-v5", (5, 6))`` -> ``"ConfoundedHopper-v5-mask5_6"``."""
-    return f"Confounded{base_id}-mask{mask_to_suffix(mask)}"
-
-
-# The suffix as mask_to_suffix writes it: indices joined by "_" (so "mask_" is no match).
-_CONFOUNDED_ID = re.compile(r"^Confounded(?P<base>.+)-mask(?P<suffix>[0-9]+(?:_[0-9]+)*)$")
-
-
-def parse_confounded_id(env_id: str) -> tuple[str, tuple[int, ...]] | None:
-    """The inverse of :func:`confounded_id`: ``(base ID, mask)``, or None for other IDs.
-
-    A registered ID answers from its spec (the kwargs ``gym.make`` will use), so an ID
-    registered under a custom name still parses; otherwise the name is read.
-
-    Example:
-        >>> parse_confounded_id("ConfoundedHopper-v5-mask5_6")
-        ('Hopper-v5', (5, 6))
-        >>> parse_confounded_id("Hopper-v5") is None
-        True
-    """
-    spec = gym.registry.get(env_id)
-    kwargs = (spec.kwargs or {}) if spec is not None else {}
-    if "base_id" in kwargs and "mask" in kwargs:
-        return str(kwargs["base_id"]), tuple(int(i) for i in kwargs["mask"])
-    m = _CONFOUNDED_ID.match(env_id)
-    return (m.group("base"), mask_from_suffix(m.group("suffix"))) if m else None
 
 
 @dataclass(frozen=True)
@@ -415,3 +382,20 @@ def add_checkpoint_entry(
     reg.parent.mkdir(parents=True, exist_ok=True)
     reg.write_text(yaml.safe_dump(data, sort_keys=True))
     return entry
+
+
+_MOVED_TO_IDS = ("confounded_id", "parse_confounded_id")
+
+
+def __getattr__(name: str) -> object:
+    """The ID grammar moved to :mod:`confounded_envs.ids`; the old names still work."""
+    if name in _MOVED_TO_IDS:
+        warnings.warn(
+            f"confounded_envs.registry.{name} moved to confounded_envs.ids.{name}",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        from confounded_envs import ids
+
+        return getattr(ids, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

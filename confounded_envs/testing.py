@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
-from confounded_envs.registry import parse_confounded_id
+from confounded_envs.ids import parse_confounded_id
 
 __all__ = ["random_mlp", "write_random_checkpoint"]
 

@@ -26,8 +26,9 @@ import numpy as np
 
 import confounded_envs  # noqa: F401  (registers the confounded IDs)
 from confounded_envs.errors import UserError
+from confounded_envs.ids import parse_confounded_id
 from confounded_envs.masks import Mask
-from confounded_envs.registry import package_registry, parse_confounded_id
+from confounded_envs.registry import package_registry
 from potentials.minari_io import episode_field, fetch_dataset
 
 __all__ = [

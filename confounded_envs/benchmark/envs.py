@@ -28,7 +28,8 @@ from confounded_envs.benchmark.config import (
     shaping_of,
 )
 from confounded_envs.errors import UserError
-from confounded_envs.registry import package_registry, parse_confounded_id
+from confounded_envs.ids import parse_confounded_id
+from confounded_envs.registry import package_registry
 from confounded_envs.wrappers import PotentialShapedReward
 from confounded_envs.wrappers.mask_observation import env_name
 

@@ -13,7 +13,8 @@ import gymnasium as gym
 from confounded_envs.benchmark.config import RunConfig, check_arm
 from confounded_envs.benchmark.envs import base_id_of, env_key, make_train_env
 from confounded_envs.errors import UserError
-from confounded_envs.registry import CheckpointNotFoundError, package_registry, parse_confounded_id
+from confounded_envs.ids import parse_confounded_id
+from confounded_envs.registry import CheckpointNotFoundError, package_registry
 
 __all__ = ["plan_jobs", "preflight", "check_env"]
 

@@ -451,7 +451,7 @@ def test_an_id_with_a_malformed_mask_suffix_is_not_a_confounded_id(env_id, tmp_p
     """``parse_confounded_id`` answers None for it (its contract), so the benchmark
     says "unknown env" instead of a ValueError traceback from the suffix parser."""
     from confounded_envs.benchmark import plan_jobs
-    from confounded_envs.registry import parse_confounded_id
+    from confounded_envs.ids import parse_confounded_id
 
     assert parse_confounded_id(env_id) is None
     with pytest.raises(UserError, match=f"unknown env '{env_id}'"):

@@ -130,3 +130,28 @@ def test_readme_table_lists_every_registered_id_with_its_description():
             methods = sorted(m for e, m in package_registry().checkpoints if e == env_id)
             listed = row.rstrip(" |").rsplit("|", 1)[1].strip()
             assert listed == (", ".join(methods) if methods else "none (no D4RL data offline)")
+
+
+def test_the_id_grammar_lives_in_ids_and_its_old_home_warns():
+    import importlib
+
+    from confounded_envs import ids
+
+    assert ids.confounded_id("Hopper-v5", [5, 6]) == "ConfoundedHopper-v5-mask5_6"
+    assert ids.parse_confounded_id("ConfoundedHopper-v5-mask5_6") == ("Hopper-v5", (5, 6))
+    registry = importlib.import_module("confounded_envs.registry")
+    with pytest.warns(DeprecationWarning, match="moved to confounded_envs.ids"):
+        assert registry.parse_confounded_id is ids.parse_confounded_id
+
+
+def test_checkpoints_and_registry_import_no_circle():
+    import ast
+    from pathlib import Path
+
+    src = Path(__file__).parents[2] / "confounded_envs" / "checkpoints.py"
+    imported = {
+        node.module
+        for node in ast.walk(ast.parse(src.read_text()))
+        if isinstance(node, ast.ImportFrom) and node.module
+    }
+    assert "confounded_envs.registry" not in imported
