@@ -17,6 +17,7 @@ import numpy as np
 
 from confounded_envs import _kernels
 from confounded_envs.checkpoints import Checkpoint, CheckpointError, CheckpointMetadata
+from confounded_envs.errors import UserError
 
 __all__ = ["Potential", "MLPPotential", "FunctionPotential", "ConstantPotential", "as_potential"]
 
@@ -208,6 +209,7 @@ class MLPPotential:
     def _build(self, meta: CheckpointMetadata, t: dict[str, np.ndarray], net: dict) -> None:
         mean = np.asarray(meta.obs_mean, dtype=np.float64)
         inv_std = 1.0 / np.asarray(meta.obs_std, dtype=np.float64)
+        self.obs_dim = len(mean)
         heads = [_layers(t, h) for h in net["heads"]]
         self.clip = net.get("clip")
         self.actor: list[tuple[np.ndarray, np.ndarray]] | None = None
@@ -231,7 +233,18 @@ class MLPPotential:
         return self.heads.row(obs)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """``(B, obs_dim) -> (B,)``; a single observation goes through :meth:`row`.
+
+        Raises:
+            UserError: ``obs`` is not a ``(B, obs_dim)`` batch (the compiled kernels would
+                fail on it with a numba typing error).
+        """
         obs = np.asarray(obs)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise UserError(
+                f"a potential takes a batch of shape (B, {self.obs_dim}), got shape "
+                f"{obs.shape}; for one observation use potential.row(obs) or potential(obs[None])"
+            )
         if self.actor is not None:
             v = self._expected_q(obs)
         elif len(obs) == 1:

@@ -339,3 +339,17 @@ def test_nan_observation_gives_nan_potential_on_both_paths(tmp_path):
     obs = np.zeros((2, 10))
     obs[:, 3] = np.nan
     assert np.isnan(pot(obs)).all() and np.isnan(pot.row(obs[0]))
+
+
+@pytest.mark.parametrize("shape", [(10,), (1, 9), (2, 3, 10)])
+def test_a_packaged_potential_refuses_what_is_not_a_batch_in_one_line(shape):
+    from confounded_envs.errors import UserError
+    from confounded_envs.potential import MLPPotential
+    from confounded_envs.registry import package_registry
+
+    entry = package_registry().checkpoints[("ConfoundedHopper-v5-mask2", "causal")]
+    potential = MLPPotential(load_checkpoint(entry.path))
+    with pytest.raises(UserError, match=r"takes a batch of shape \(B, 10\).*row\(obs\)"):
+        potential(np.zeros(shape))
+    row = np.linspace(-1, 1, 10)
+    assert potential(row[None])[0] == pytest.approx(potential.row(row), rel=1e-5)
