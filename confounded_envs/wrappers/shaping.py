@@ -112,8 +112,10 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise non_finite_error(self.env_id, self._t, obs, phi)
         return phi
 
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
         self._t = 0
         self._return = 0.0
         self._phi = self._phi_of(obs)

@@ -98,3 +98,16 @@ def test_wrapper_rejects_bad_mask_with_range():
         MaskObservation(gym.make("Hopper-v5"), mask=[12])
     with pytest.raises(ValueError, match="1-D Box"):
         MaskObservation(gym.make("FrozenLake-v1"), mask=[0])
+
+
+def test_wrappers_reset_with_gymnasiums_keyword_only_signature():
+    import inspect
+
+    from confounded_envs.wrappers import PotentialShapedReward
+    from confounded_envs.wrappers.vector import VectorMaskObservation, VectorPotentialShapedReward
+
+    for cls in (MaskObservation, PotentialShapedReward, VectorMaskObservation,
+                VectorPotentialShapedReward):  # fmt: skip
+        params = inspect.signature(cls.reset).parameters
+        assert list(params) == ["self", "seed", "options"], cls
+        assert all(params[p].kind is inspect.Parameter.KEYWORD_ONLY for p in ("seed", "options"))

@@ -51,8 +51,10 @@ class VectorMaskObservation(VectorObservationWrapper):
         info["_hidden_obs"] = np.ones(self.num_envs, dtype=bool)
         return info
 
-    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
         return self.observations(obs), self._hide(obs, info)
 
     def step(self, actions: Any) -> tuple[np.ndarray, Any, Any, Any, dict[str, Any]]:

@@ -62,11 +62,13 @@ class VectorPotentialShapedReward(VectorWrapper):
         self._return = np.zeros(self.num_envs)  # each sub-env's true return since its reset
         self._all = np.ones(self.num_envs, dtype=bool)  # the info "_key" masks: every sub-env
 
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
         # Read the mask first: Gymnasium's vector envs pop it from the options dict.
-        reset_mask = (kwargs.get("options") or {}).get("reset_mask")
+        reset_mask = (options or {}).get("reset_mask")
         reset_mask = None if reset_mask is None else np.array(reset_mask, dtype=bool)
-        obs, info = self.env.reset(**kwargs)
+        obs, info = self.env.reset(seed=seed, options=options)
         rows = np.ones(self.num_envs, dtype=bool) if reset_mask is None else reset_mask
         self._t[rows] = 0
         self._return[rows] = 0.0
