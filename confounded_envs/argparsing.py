@@ -28,6 +28,7 @@ __all__ = [
     "THREADS_HELP",
     "DefaultsHelpFormatter",
     "add_threads_flag",
+    "add_register_flag",
     "OneLineErrorParser",
     "finite_float",
     "fraction",
@@ -75,6 +76,18 @@ THREADS_HELP = (
 def add_threads_flag(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """``--threads`` (default 1) for every command that trains: one owner of the rule."""
     p.add_argument("--threads", type=positive_int, default=1, help=THREADS_HELP)
+
+
+def add_register_flag(p: argparse.ArgumentParser, action: str) -> None:
+    """``--register [REGISTRY]`` (no value: the user registry); ``action`` says what it does."""
+    p.add_argument(
+        "--register",
+        nargs="?",
+        const="user",
+        default=None,
+        metavar="REGISTRY",
+        help=f"{action} a registry file (no value: the user registry)",
+    )
 
 
 def _int(text: str, ok: Callable[[int], bool], what: str) -> int:

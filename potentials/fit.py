@@ -33,6 +33,7 @@ import yaml
 from confounded_envs.argparsing import (
     DefaultsHelpFormatter,
     OneLineErrorParser,
+    add_register_flag,
     add_threads_flag,
 )
 from confounded_envs.errors import UserError, run_cli
@@ -124,14 +125,7 @@ def build_parser(method_name: str = "causal") -> argparse.ArgumentParser:
         default=Path("checkpoints"),
         help="output dir: <out>/<env>/<method>.{safetensors,json} and <method>.run/",
     )
-    p.add_argument(
-        "--register",
-        nargs="?",
-        const="user",
-        default=None,
-        metavar="REGISTRY",
-        help="add the checkpoint to a registry file (no value: the user registry)",
-    )
+    add_register_flag(p, "add the checkpoint to")
     p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
     add_threads_flag(p)
     p.add_argument("--download", action="store_true", help="try Minari's remote for missing data")

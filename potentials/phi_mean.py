@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from confounded_envs.argparsing import DefaultsHelpFormatter, OneLineErrorParser
+from confounded_envs.argparsing import DefaultsHelpFormatter, OneLineErrorParser, add_register_flag
 from confounded_envs.checkpoints import (
     Checkpoint,
     CheckpointMetadata,
@@ -106,14 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG, description=__doc__.splitlines()[0], formatter_class=DefaultsHelpFormatter
     )
     p.add_argument("checkpoint", type=Path, help="the .safetensors file (or its .json)")
-    p.add_argument(
-        "--register",
-        nargs="?",
-        const="user",
-        default=None,
-        metavar="REGISTRY",
-        help="update the checkpoint's entry in a registry file (no value: the user registry)",
-    )
+    add_register_flag(p, "update the checkpoint's entry in")
     return p
 
 
