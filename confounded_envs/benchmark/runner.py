@@ -13,6 +13,7 @@ opened. Rerunning the same command:
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -175,44 +176,36 @@ def prepare_job(
     done = read_done(directory)
     if done and done["timesteps"] >= cfg.total_steps:
         return JobResult.of(cfg, "skipped", timesteps=done["timesteps"])
-    lock = lock_run(directory)
-    try:
+    with contextlib.ExitStack() as cleanup:  # undone in reverse if anything below raises
+        lock = lock_run(directory)
+        cleanup.callback(os.close, lock)
         env = make_train_env(cfg)
-    except BaseException:
-        os.close(lock)
-        raise
-    try:
+        cleanup.callback(env.close)
         eval_env = make_eval_env(
             cfg.env_id, cfg.method, frame_stack=cfg.frame_stack,
             max_episode_steps=cfg.max_episode_steps,
         )  # fmt: skip
-    except BaseException:
-        env.close()
-        os.close(lock)
-        raise
-    job = JobContext(cfg, env, eval_env, None, None, JobResult.of(cfg, "skipped"))  # type: ignore[arg-type]
-    job.lock_fd = lock
-    try:
-        job.applied = shaping_info(env)
-        job.snapshot = find_snapshot(directory)
-        if job.snapshot is not None:
-            check_compatible(directory, cfg, job.applied, engine_applied)
+        cleanup.callback(eval_env.close)
+        applied = shaping_info(env)
+        snapshot = find_snapshot(directory)
+        if snapshot is not None:
+            check_compatible(directory, cfg, applied, engine_applied)
         else:  # nothing to resume: leftovers of an earlier start go
             for stale in ("snapshot.tmp", "buffer"):
                 shutil.rmtree(directory / stale, ignore_errors=True)
-        job.writer = ResultWriter(cfg.out, key, cfg.method, cfg.seed, fresh=job.snapshot is None)
-        job.writer.save_config(
+        writer = ResultWriter(cfg.out, key, cfg.method, cfg.seed, fresh=snapshot is None)
+        writer.save_config(
             {
                 **cfg.to_dict(),
                 "env_key": key,
-                "applied": job.applied,
+                "applied": applied,
                 "engine_applied": engine_applied or {},
                 "versions": versions(),
                 "deviations": deviations(cfg.engine, cfg.sac.residual_blocks),
             }
         )
         (directory / DONE_FILE).unlink(missing_ok=True)  # a larger budget: not done any more
-    except BaseException:
-        job.close()
-        raise
+        job = JobContext(cfg, env, eval_env, snapshot, writer, JobResult.of(cfg, "skipped"),
+                         applied, lock_fd=lock)  # fmt: skip
+        cleanup.pop_all()  # the job owns them now: JobContext.close releases them
     return job
