@@ -64,11 +64,13 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ``info["original_reward"]`` keeps the environment's reward and
     ``info["shaping_reward"]`` the added term, so a learner trained on the
     shaped reward can still log the true return; ``info["potential"]`` is
-    ``phi`` of the returned observation (0 after termination).
-    ``info["original_return"]`` is the true return of the episode so far: on the step
-    that ends it, the episode's true total. Episode-statistics tools
-    (``RecordEpisodeStatistics``, SB3's ``Monitor``) sum the *shaped* reward; log this
-    key beside them (``Monitor(env, info_keywords=("original_return",))``).
+    ``phi`` of the returned observation (0 after termination). These info values are
+    ``np.float64`` scalars (a ``float`` subclass with a ``dtype``, which TorchRL's
+    ``default_info_dict_reader`` needs). ``info["original_return"]`` is the true return
+    of the episode so far: on the step that ends it, the episode's true total.
+    Episode-statistics tools (``RecordEpisodeStatistics``, SB3's ``Monitor``) sum the
+    *shaped* reward; log this key beside them
+    (``Monitor(env, info_keywords=("original_return",))``).
 
     Args:
         env: the env to shape.
@@ -119,8 +121,10 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._t = 0
         self._return = 0.0
         self._phi = self._phi_of(obs)
-        info["potential"] = self._phi
-        info["original_return"] = self._return
+        # NOTE: numpy scalars, not Python floats: TorchRL's info reader reads
+        # ``.dtype``, and np.float64 is still a float for every other client.
+        info["potential"] = np.float64(self._phi)
+        info["original_return"] = np.float64(self._return)
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -133,8 +137,8 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         shaping = self.beta * (self.gamma * phi_next - self._phi)
         self._phi = phi_next
         self._return += float(reward)
-        info["original_reward"] = reward
-        info["shaping_reward"] = shaping
-        info["potential"] = phi_next
-        info["original_return"] = self._return
+        info["original_reward"] = np.float64(reward)
+        info["shaping_reward"] = np.float64(shaping)
+        info["potential"] = np.float64(phi_next)
+        info["original_return"] = np.float64(self._return)
         return obs, float(reward) + shaping, terminated, truncated, info
