@@ -19,6 +19,10 @@ steps) is computed once for the whole dataset (:func:`prepare_targets`) and
 phase 2 only runs the value networks: the ``(1 + K) * B`` target rows in one
 fused twin-network call per step. ``fresh_alternatives=True`` redraws the
 alternatives every step instead (the slow reference; same target formula).
+
+The fit records ``p``'s quantiles and the share of log densities at each clamp in its
+checkpoint's ``metrics["propensity"]`` (:func:`propensity`; checkpoints made before
+have none, and ``python -m potentials.checkpoint_report`` says "not recorded").
 """
 
 from __future__ import annotations
@@ -35,7 +39,15 @@ from potentials.nets import HeadsMLP, TanhGaussian, polyak_update
 from potentials.normalisation import OfflineArrays
 from potentials.training import FitOutput, Phase, Trainer, minibatches
 
-__all__ = ["CausalConfig", "Prepared", "fit_causal", "prepare_targets", "alternatives"]
+__all__ = [
+    "CausalConfig",
+    "Prepared",
+    "fit_causal",
+    "prepare_targets",
+    "alternatives",
+    "relative_density",
+    "propensity",
+]
 
 
 @dataclass
@@ -126,12 +138,14 @@ class Prepared:
 
     ``p`` (N,) the taken action's relative density, ``s_alt`` (N, K, d) the
     predicted next states of the alternatives, ``s_next`` (N, d) the next state
-    used for bootstrapping (the model's prediction on truncated steps).
+    used for bootstrapping (the model's prediction on truncated steps); ``clamp_hits``
+    how many log densities of ``p`` sat at each clamp (:data:`CLAMPS`).
     """
 
     p: torch.Tensor
     s_alt: torch.Tensor
     s_next: torch.Tensor
+    clamp_hits: dict[str, int] | None = None
 
 
 def _models(d: int, a: int, cfg: CausalConfig) -> tuple[TanhGaussian, TanhGaussian]:
@@ -187,12 +201,17 @@ def _phase1(t, policy, model, cfg: CausalConfig, trainer: Trainer) -> list[dict]
     return trainer.run(phase)
 
 
+CLAMPS = ("taken_at_min", "taken_at_max", "alternatives_at_min", "alternatives_at_max")
+"""the clamps of p's log densities whose hits a fit counts (see :func:`relative_density`)"""
+
+
 @torch.no_grad()
-def alternatives(policy, model, s, x, cfg: CausalConfig, gen: torch.Generator):
-    """``(p, s_alt)`` for a batch: the relative density and the K alternatives' next states."""
+def relative_density(policy, s, x, cfg: CausalConfig, gen: torch.Generator):
+    """``(p, x_alt, hits)`` for a batch: the taken action's relative density, the K pushed
+    alternatives (K, B, a) and how many log densities sat at each clamp (:data:`CLAMPS`)."""
     mu, log_std = policy.dist(s)
     lo, hi = cfg.log_density_min, cfg.log_density_max
-    lp_taken = policy.log_prob_from(mu, log_std, x).clamp(lo, hi)
+    lp_taken = policy.log_prob_from(mu, log_std, x)
     k = cfg.n_alternatives
     eps = torch.randn((k, *mu.shape), generator=gen, device=gen.device).to(mu.device)
     x_alt = torch.tanh(mu + log_std.exp() * eps)  # (K, B, a)
@@ -202,27 +221,66 @@ def alternatives(policy, model, s, x, cfg: CausalConfig, gen: torch.Generator):
     # from it (upwards on a tie), then clipped to the action bounds.
     push = torch.where(gap >= 0, 1.0, -1.0) * cfg.min_action_gap
     x_alt = torch.where(gap.abs() < cfg.min_action_gap, x + push, x_alt).clamp(-1.0, 1.0)
-    lp_alt = policy.log_prob_from(mu, log_std, x_alt).clamp(lo, hi)  # (K, B)
+    lp_alt = policy.log_prob_from(mu, log_std, x_alt)  # (K, B)
+    raw = (lp_taken <= lo, lp_taken >= hi, lp_alt <= lo, lp_alt >= hi)
+    hits = dict(zip(CLAMPS, (int(h.sum()) for h in raw), strict=True))
     # p = exp(lp) / (exp(lp) + exp(mean_k lp_k)), computed stably as a sigmoid.
-    p = torch.sigmoid(lp_taken - lp_alt.mean(0))
-    s_rep = s.expand(k, *s.shape)
+    p = torch.sigmoid(lp_taken.clamp(lo, hi) - lp_alt.clamp(lo, hi).mean(0))
+    return p, x_alt, hits
+
+
+def _alternative_states(model, s, x_alt, gen: torch.Generator) -> torch.Tensor:
+    """(B, K, d) next states of the alternatives (K, B, a), drawn from the model."""
+    s_rep = s.expand(x_alt.shape[0], *s.shape)
     d_mu, d_log_std = model.dist(torch.cat([s_rep, x_alt], -1))
     noise = torch.randn(d_mu.shape, generator=gen, device=gen.device).to(d_mu.device)
-    s_alt = s_rep + d_mu + d_log_std.exp() * noise
-    return p, s_alt.transpose(0, 1)  # (B,), (B, K, d)
+    return (s_rep + d_mu + d_log_std.exp() * noise).transpose(0, 1)
+
+
+@torch.no_grad()
+def alternatives(policy, model, s, x, cfg: CausalConfig, gen: torch.Generator):
+    """``(p, s_alt)`` for a batch: the relative density and the K alternatives' next states."""
+    p, x_alt, _ = relative_density(policy, s, x, cfg, gen)
+    return p, _alternative_states(model, s, x_alt, gen)  # (B,), (B, K, d)
 
 
 @torch.no_grad()
 def prepare_targets(policy, model, t, cfg: CausalConfig, chunk: int = 8192) -> Prepared:
     """Everything phase 2 needs from the frozen models, for the whole dataset, once."""
     gen = torch.Generator().manual_seed(cfg.seed + 2)  # own stream: resumes draw the same
-    ps, alts = [], []
+    ps, alts, hits = [], [], dict.fromkeys(CLAMPS, 0)
     for i in range(0, len(t["y"]), chunk):
         sl = slice(i, i + chunk)
-        p, s_alt = alternatives(policy, model, t["s"][sl], t["x"][sl], cfg, gen)
+        p, x_alt, h = relative_density(policy, t["s"][sl], t["x"][sl], cfg, gen)
+        alts.append(_alternative_states(model, t["s"][sl], x_alt, gen))
         ps.append(p)
-        alts.append(s_alt)
-    return Prepared(p=torch.cat(ps), s_alt=torch.cat(alts), s_next=bootstrap_states(model, t))
+        hits = {k: hits[k] + h[k] for k in CLAMPS}
+    return Prepared(
+        p=torch.cat(ps),
+        s_alt=torch.cat(alts),
+        s_next=bootstrap_states(model, t),
+        clamp_hits=hits,
+    )
+
+
+@torch.no_grad()
+def propensity(policy, t, cfg: CausalConfig, prep: Prepared | None, chunk: int = 8192) -> dict:
+    """The checkpoint's record of p (:func:`potentials.informativeness.propensity_record`):
+    from ``prep`` when the targets were prepared, else from one pass of fresh draws."""
+    from potentials.informativeness import propensity_record
+
+    if prep is None:
+        gen = torch.Generator().manual_seed(cfg.seed + 2)
+        parts = [
+            relative_density(policy, t["s"][i : i + chunk], t["x"][i : i + chunk], cfg, gen)
+            for i in range(0, len(t["y"]), chunk)
+        ]
+        p = torch.cat([q for q, _, _ in parts])
+        hits = {k: sum(h[k] for _, _, h in parts) for k in CLAMPS}
+    else:
+        p, hits = prep.p, prep.clamp_hits or {}
+    n = len(p)
+    return propensity_record(p.cpu().numpy(), hits, n, n * cfg.n_alternatives)
 
 
 @torch.no_grad()
@@ -334,4 +392,5 @@ def fit_causal(
         network={"heads": ["v0", "v1"], "reduce": "min", "clip": [vmin, vmax]},
         history={"phase1_models": hist1, "phase2_value": hist2},
         extras={"b": b, "clip": [vmin, vmax], "value": v, "policy": policy, "model": model},
+        records={"propensity": propensity(policy, t, cfg, prep)},
     )

@@ -63,7 +63,12 @@ def write_checkpoint(
         gamma=gamma,
         datasets=list(tr.dataset_ids),
         hyperparameters=asdict(config),
-        metrics={"final": _final(fit.history), "n_transitions": len(tr), **(metrics or {})},
+        metrics={
+            "final": _final(fit.history),
+            "n_transitions": len(tr),
+            **fit.records,
+            **(metrics or {}),
+        },
         package_version=confounded_envs.__version__,
         created=datetime.now(timezone.utc).isoformat(timespec="seconds")
         + f" on {platform.node() or 'unknown'}",

@@ -79,13 +79,16 @@ class FitOutput:
 
     ``network`` is the checkpoint's network spec (see
     ``confounded_envs.potential.MLPPotential``); ``history`` the per-epoch
-    losses of each phase; ``extras`` method-specific objects (not saved).
+    losses of each phase; ``extras`` method-specific objects (not saved); ``records``
+    JSON summaries the checkpoint keeps in its metadata's ``metrics`` (e.g. a causal
+    fit's ``propensity``).
     """
 
     tensors: dict[str, Any]
     network: dict[str, Any]
     history: dict[str, list[dict[str, float]]]
     extras: dict[str, Any] = field(default_factory=dict)
+    records: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass

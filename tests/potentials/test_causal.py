@@ -8,7 +8,15 @@ import pytest
 import torch
 
 from potentials import exact
-from potentials.causal import CausalConfig, Prepared, _target, alternatives, fit_causal, fit_value
+from potentials.causal import (
+    CausalConfig,
+    Prepared,
+    _target,
+    alternatives,
+    fit_causal,
+    fit_value,
+    relative_density,
+)
 from potentials.nets import TanhGaussian
 from potentials.normalisation import OfflineArrays
 from potentials.training import ConfigMismatch, Trainer
@@ -189,6 +197,28 @@ def test_fresh_and_precomputed_alternatives_both_train(tmp_path):
     for out in (a, b):
         assert np.isfinite(out.history["phase2_value"][-1]["value_loss"])
         assert out.network["reduce"] == "min" and len(out.network["clip"]) == 2
+    # p's record for the checkpoint: the same draws (one chunk) give the same record
+    assert a.records["propensity"] == b.records["propensity"]
+    assert a.records["propensity"]["n_states"] == 600
+
+
+def test_relative_density_counts_the_log_densities_at_each_clamp():
+    torch.manual_seed(0)
+    cfg = CausalConfig(**{**SMALL, "log_density_min": -3.0, "log_density_max": -1.0})
+    policy = TanhGaussian(4, 3, 16, 1, squash=True)
+    s, x = torch.randn(64, 4), torch.rand(64, 3) * 2 - 1
+    p, x_alt, hits = relative_density(policy, s, x, cfg, torch.Generator().manual_seed(0))
+    mu, log_std = policy.dist(s)
+    lp, lp_alt = policy.log_prob_from(mu, log_std, x), policy.log_prob_from(mu, log_std, x_alt)
+    assert hits == {
+        "taken_at_min": int((lp <= -3).sum()),
+        "taken_at_max": int((lp >= -1).sum()),
+        "alternatives_at_min": int((lp_alt <= -3).sum()),
+        "alternatives_at_max": int((lp_alt >= -1).sum()),
+    }
+    assert 0 < sum(hits.values()) < 64 * (1 + SMALL["n_alternatives"])  # some, not all
+    expected = torch.sigmoid(lp.clamp(-3, -1) - lp_alt.clamp(-3, -1).mean(0))
+    torch.testing.assert_close(p, expected)
 
 
 def test_run_dir_refuses_other_data(tmp_path):

@@ -73,6 +73,12 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
         assert meta["phi_mean"] == pytest.approx(float(phi.mean()), rel=1e-12)
         env = gym.make(ID, shaping="constant", checkpoint_dir=out)
         assert env.reset(seed=0)[1]["potential"] == meta["phi_mean"]
+        rec = meta["metrics"]["propensity"]  # p's record, for checkpoint_report
+        assert rec["n_states"] == meta["metrics"]["n_transitions"]
+        assert (
+            0 < rec["quantiles"]["0.05"] <= rec["quantiles"]["0.5"] <= rec["quantiles"]["0.95"] < 1
+        )
+        assert all(0 <= v <= 1 for v in rec["share_at_clamp"].values())
     else:
         assert meta["phi_mean"] is None
     for env in (
