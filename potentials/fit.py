@@ -153,12 +153,6 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, Any]:
     return args, cfg
 
 
-def _rtg_normalised(tr, scale, gamma: float) -> np.ndarray:
-    """Discounted return-to-go of the normalised rewards (what the bound is compared with)."""
-    y = (tr.rewards.astype(np.float64) - scale.mean) / scale.std
-    return dataclasses.replace(tr, rewards=y).returns_to_go(gamma)
-
-
 def evaluate_checkpoint(weights: Path, tr, scale, gamma: float) -> dict[str, Any]:
     """Apply the written checkpoint exactly as the env does and summarise it on the data.
 
@@ -168,10 +162,10 @@ def evaluate_checkpoint(weights: Path, tr, scale, gamma: float) -> dict[str, Any
     """
     from confounded_envs.checkpoints import load_checkpoint
     from confounded_envs.potential import MLPPotential
-    from potentials.phi_mean import potential_values
+    from potentials.evaluation_data import normalised_rtg, potential_values
 
     phi = potential_values(MLPPotential(load_checkpoint(weights)), tr.obs)
-    rtg = _rtg_normalised(tr, scale, gamma)
+    rtg = normalised_rtg(tr, scale.mean, scale.std, gamma)
     per = {}
     for k, ds in enumerate(tr.dataset_ids):
         sel = tr.dataset_index == k

@@ -38,6 +38,7 @@ __all__ = [
     "DatasetUnreachableError",
     "DatasetExistsError",
     "dataset_id",
+    "dataset_path",
     "datasets_root",
     "is_local",
     "collect_command",
@@ -87,6 +88,11 @@ def dataset_id(base_id: str, level: str, version: int = 0) -> str:
 def datasets_root() -> Path:
     """The local Minari directory searched: ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``."""
     return Path(get_dataset_path())
+
+
+def dataset_path(dataset_id: str) -> Path:
+    """Where ``dataset_id`` is (or would be) in the local Minari directory."""
+    return Path(get_dataset_path(dataset_id))
 
 
 def is_local(dataset_id: str) -> bool:

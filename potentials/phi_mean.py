@@ -28,44 +28,18 @@ from confounded_envs.checkpoints import (
     write_metadata,
 )
 from confounded_envs.errors import UserError, run_cli
-from confounded_envs.masks import Mask
 from confounded_envs.potential import MLPPotential
-from confounded_envs.registry import package_registry
+from potentials.evaluation_data import (  # ROOT, committed_sample, potential_values: re-exported
+    ROOT,
+    committed_sample,
+    potential_values,
+    sample_label,
+    sample_obs,
+)
 
 __all__ = ["ROOT", "committed_sample", "potential_values", "phi_mean_of", "add_phi_mean", "main"]
 
 PROG = "python -m potentials.phi_mean"
-# The source checkout (the samples are test data: a wheel install has none).
-ROOT = Path(__file__).resolve().parents[1]
-_CHUNK = 65536  # rows per potential call: bounds the hidden activations' memory
-
-
-def committed_sample(base_id: str) -> Path | None:
-    """``tests/data/<task>_sample.npz`` of ``base_id``, if this checkout has it."""
-    task = package_registry().task(base_id)
-    path = ROOT / "tests" / "data" / f"{task.name if task else '?'}_sample.npz"
-    return path if task is not None and path.is_file() else None
-
-
-def potential_values(pot: MLPPotential, obs: np.ndarray) -> np.ndarray:
-    """``pot`` on the (masked) observations ``obs``, in chunks, as float64."""
-    parts = [pot(obs[i : i + _CHUNK]) for i in range(0, len(obs), _CHUNK)]
-    return np.concatenate(parts).astype(np.float64) if parts else np.zeros(0)
-
-
-def _label(path: Path) -> str:
-    """A sample's name as recorded: relative to the checkout, so it reads the same anywhere."""
-    try:
-        return str(path.resolve().relative_to(ROOT))
-    except ValueError:
-        return str(path)
-
-
-def _sample_obs(meta: CheckpointMetadata, path: Path) -> np.ndarray:
-    """The sample's full observations, masked as the checkpoint's env masks them."""
-    with np.load(path) as data:
-        full = data["obs"]
-    return Mask.create(meta.mask, obs_dim=meta.base_obs_dim).split(full)[0]
 
 
 def phi_mean_of(ckpt: Checkpoint, transitions=None) -> tuple[float, str]:
@@ -77,7 +51,7 @@ def phi_mean_of(ckpt: Checkpoint, transitions=None) -> tuple[float, str]:
     meta = ckpt.metadata
     sample = committed_sample(meta.base_id)
     if sample is not None:
-        obs, label = _sample_obs(meta, sample), _label(sample)
+        obs, label = sample_obs(meta, sample), sample_label(sample)
     else:
         if transitions is None:
             from potentials.transitions import load_transitions

@@ -29,7 +29,8 @@ from confounded_envs.errors import UserError
 from confounded_envs.ids import parse_confounded_id
 from confounded_envs.masks import Mask
 from confounded_envs.registry import package_registry
-from potentials.minari_io import episode_field, fetch_dataset
+from confounded_envs.wrappers.mask_observation import box_1d
+from potentials.minari_io import collect_command, dataset_path, episode_field, fetch_dataset
 
 __all__ = [
     "Transitions",
@@ -164,10 +165,12 @@ def resolve_env(env_id: str) -> EnvInfo:
         env = None
     else:
         env = gym.make(base_id)
-        obs_dim = int(env.observation_space.shape[0])
+        obs_dim = int(box_1d(env.observation_space, base_id).shape[0])
     env = env or gym.make(env_id)
     space = env.action_space
     env.close()
+    if not isinstance(space, gym.spaces.Box):
+        raise UserError(f"{env_id} has action space {space}; the offline data needs a Box.")
     return EnvInfo(
         env_id=env_id,
         base_id=base_id,
@@ -293,9 +296,11 @@ def load_transitions(
         shape = ds.observation_space.shape
         if shape is None or len(shape) != 1 or shape[0] != info.mask.obs_dim:
             raise UserError(
-                f"dataset {ds_id!r} has observations of shape {shape} but {env_id} (base task "
-                f"{info.base_id}) expects ({info.mask.obs_dim},) full observations of "
-                f"{info.base_id}; was the dataset made for another task?"
+                f"dataset {ds_id!r} ({dataset_path(ds_id)}) has observations of shape "
+                f"{shape} but {env_id} (base task {info.base_id}) expects "
+                f"({info.mask.obs_dim},) full observations of {info.base_id}; was it made "
+                f"for another task? Pass a dataset of {info.base_id}, or, if this one should "
+                f"be, remake it with: {collect_command(ds_id)}"
             )
         groups.append((ds_id, ds.iterate_episodes()))
     return _build(groups, info)

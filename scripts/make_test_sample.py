@@ -4,9 +4,11 @@
 
 Writes ``tests/data/<name>_sample.npz``: 5000 seeded rows of the pooled simple, medium
 and expert datasets, with the full observation, the raw discounted return-to-go
-(gamma 0.99) and the number of remaining steps, so a test can normalise the
-return-to-go with any checkpoint's reward statistics and compare the potential with
-it. The datasets themselves stay out of git (they are large).
+(gamma 0.99), the number of remaining steps and whether the row's episode ends in a
+termination (``terminated_end``; samples made before it was recorded lack it), so a test
+can normalise the return-to-go with any checkpoint's reward statistics and compare the
+potential with it (``potentials.evaluation_data``). The datasets themselves stay out of
+git (they are large).
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ def main() -> None:
     full[:, [d for d in range(task.obs_dim) if d not in tr.mask]] = tr.obs
     rtg = tr.returns_to_go(args.gamma)
     ends = np.r_[np.flatnonzero(tr.episode[1:] != tr.episode[:-1]), len(tr) - 1]
-    remaining = np.repeat(ends, np.diff(np.r_[-1, ends])) - np.arange(len(tr)) + 1
+    lengths = np.diff(np.r_[-1, ends])
+    remaining = np.repeat(ends, lengths) - np.arange(len(tr)) + 1
+    terminated_end = np.repeat(tr.terminated[ends].astype(bool), lengths)
     rows = np.random.default_rng(0).choice(len(tr), size=args.n, replace=False)
     out = Path(__file__).resolve().parents[1] / "tests" / "data" / f"{task.name}_sample.npz"
     np.savez_compressed(
@@ -44,6 +48,7 @@ def main() -> None:
         obs=full[rows],
         rtg=rtg[rows],
         remaining=remaining[rows],
+        terminated_end=terminated_end[rows],
         dataset_index=tr.dataset_index[rows],
         gamma=args.gamma,
         datasets=np.array(ids),

@@ -153,7 +153,7 @@ def main() -> None:
     if args.register:
         write_registry_section()
         package_registry.cache_clear()
-        checkpoint_report.main(["--out", str(ROOT / "docs" / "checkpoints.md")])
+        checkpoint_report.main(["--data", "sample", "--out", str(ROOT / "docs" / "checkpoints.md")])
 
 
 if __name__ == "__main__":

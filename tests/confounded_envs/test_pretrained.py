@@ -73,14 +73,8 @@ def test_adroit_has_no_checkpoint_and_says_how_to_make_one():
     assert confounded_envs.ENV_IDS  # registration ran
 
 
-def test_checkpoints_doc_is_regenerated_from_the_registry():
-    from potentials.checkpoint_report import report
-
-    doc = Path(__file__).parents[2] / "docs" / "checkpoints.md"
-    assert doc.read_text() == report(package_registry()), (
-        "docs/checkpoints.md is stale: run python -m potentials.checkpoint_report "
-        "--out docs/checkpoints.md"
-    )
+# docs/checkpoints.md (the report on the committed samples) is kept in sync by
+# tests/potentials/test_informativeness.py.
 
 
 @pytest.mark.parametrize("env_id", CAUSAL)
