@@ -142,6 +142,18 @@ def test_units_group_seeds_by_observation_size_and_split_for_workers(tmp_path):
     assert sorted(len(u) for u in make_units(masked, workers=1, max_seeds=2)) == [1, 2, 2]
 
 
+def test_units_interleave_the_arms_seed_by_seed(tmp_path):
+    """Each process gets a mix of arms (in table order): a campaign cut short holds matched
+    seeds."""
+    jobs = [_cfg(tmp_path, seed=s, method=m) for m in ("constant", "none", "causal")
+            for s in range(4)]  # fmt: skip
+    units = make_units(jobs, workers=2, max_seeds=6)
+    assert [[(c.method, c.seed) for c in u] for u in units] == [
+        [("none", 0), ("constant", 0), ("causal", 0), ("none", 1), ("constant", 1), ("causal", 1)],
+        [("none", 2), ("constant", 2), ("causal", 2), ("none", 3), ("constant", 3), ("causal", 3)],
+    ]
+
+
 def test_control_arms_share_the_masked_process_and_train_batched(tmp_path):
     """constant and causal-invariant see the masked observation: one process with none;
     full (the base task's observation) gets its own."""

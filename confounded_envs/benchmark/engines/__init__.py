@@ -17,7 +17,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from confounded_envs.benchmark.config import RunConfig
+from confounded_envs.benchmark.config import RunConfig, order_methods
 from confounded_envs.benchmark.envs import env_key
 from confounded_envs.benchmark.results import run_dir
 from confounded_envs.benchmark.runner import JobContext, JobResult, prepare_job
@@ -56,7 +56,8 @@ def make_units(
     configs: Sequence[RunConfig], workers: int = 1, max_seeds: int = MAX_SEEDS_PER_PROCESS
 ) -> list[Unit]:
     """Group jobs into units: SB3 jobs alone; batched jobs by :func:`_group_key`, each
-    group split evenly so that ``workers`` processes have work, at most ``max_seeds``."""
+    group ordered by seed, then arm, and split evenly so that ``workers`` processes have
+    work, at most ``max_seeds`` a unit."""
     units: list[Unit] = [[c] for c in configs if c.engine == "sb3"]
     groups: dict[str, list[RunConfig]] = {}
     for c in configs:
@@ -64,6 +65,11 @@ def make_units(
             groups.setdefault(_group_key(c), []).append(c)
     per_group = max(1, math.ceil(workers / max(1, len(groups))))
     for group in groups.values():
+        # Seed by seed across the arms (none 0, causal 0, none 1, ...), so that every
+        # process trains a mix of arms and a campaign cut short holds matched seeds of
+        # every arm, not all of one arm and none of another.
+        rank = {m: i for i, m in enumerate(order_methods(c.method for c in group))}
+        group.sort(key=lambda c: (c.seed, rank[c.method]))
         parts = min(len(group), max(per_group, math.ceil(len(group) / max_seeds)))
         size = math.ceil(len(group) / parts)
         units += [group[i : i + size] for i in range(0, len(group), size)]
