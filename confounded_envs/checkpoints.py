@@ -58,6 +58,10 @@ class CheckpointMetadata:
     it (the network's output, before beta) over the data named by ``phi_mean_data``:
     the constant of ``shaping="constant"``. Both are None in checkpoints made before
     they were recorded (``python -m potentials.phi_mean`` adds them).
+
+    ``versions`` are the library versions the fit ran with
+    (:func:`confounded_envs.provenance.library_versions`); empty in checkpoints made
+    before they were recorded (the packaged ones until they are refitted).
     """
 
     method: str
@@ -80,6 +84,7 @@ class CheckpointMetadata:
     format: str = FORMAT
     phi_mean: float | None = None
     phi_mean_data: str | None = None
+    versions: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, data: Any, source: str) -> CheckpointMetadata:
@@ -194,6 +199,12 @@ def validate_metadata(data: Any, source: str) -> None:
     if not is_number(data["gamma"]) or not 0 <= data["gamma"] <= 1:
         raise CheckpointError(f"{source}: field gamma must be in [0, 1], got {data['gamma']!r}.")
     _check_phi_mean(data, source)
+    v = data.get("versions", {})
+    if not isinstance(v, dict) or not all(isinstance(x, str) for x in (*v, *v.values())):
+        raise CheckpointError(
+            f"{source}: field versions must map library names to version strings, got "
+            f"{v!r:.80}; repair the file or refit."
+        )
 
 
 def _check_phi_mean(data: dict[str, Any], source: str) -> None:

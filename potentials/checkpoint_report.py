@@ -255,12 +255,20 @@ falls, so on them every end counts as one.
 """
 
 
-def informativeness_section(registry: Registry, data: str, max_states: int) -> list[str]:
-    """The verdict per ID and the table, on ``data`` (:data:`DATA_MODES`)."""
+def measure_all(registry: Registry, data: str, max_states: int = MAX_STATES) -> list[Measured]:
+    """Every checkpoint's :class:`Measured`, in (env ID, method) order; data loaded once."""
     cache: dict = {}
-    measured = [
+    return [
         measure(registry, e, m, data, max_states, cache) for e, m in sorted(registry.checkpoints)
     ]
+
+
+def informativeness_section(
+    registry: Registry, data: str, max_states: int, measured: list[Measured] | None = None
+) -> list[str]:
+    """The verdict per ID and the table, on ``data`` (:data:`DATA_MODES`)."""
+    if measured is None:
+        measured = measure_all(registry, data, max_states)
     intro = INTRO.format(
         data=DATA_TEXT[data].format(max_states=max_states),
         made=f"\nMade by `{DOC_COMMAND}` on {DOC_MACHINE}." if data == "sample" else "",
@@ -354,10 +362,21 @@ of states whose potential is at least the discounted return-to-go should be clos
 100% (it is an upper bound); for CQL (a conservative value) and T-REX (a learned
 reward, not a value) the share is reported but has no target.
 
+Model cards (markdown with YAML front matter: env, method, datasets, hyperparameters,
+hashes, license, the fit's library versions, informativeness) are written by
+`python -m potentials.checkpoint_report --data sample --cards DIR`, one per checkpoint.
+Checkpoints made before library versions were recorded (all packaged ones, until they
+are refitted) say "not recorded".
+
 """
 
 
-def report(registry: Registry, data: str = "auto", max_states: int = MAX_STATES) -> str:
+def report(
+    registry: Registry,
+    data: str = "auto",
+    max_states: int = MAX_STATES,
+    measured: list[Measured] | None = None,
+) -> str:
     """The whole document: the informativeness section on ``data``, then the metadata."""
     head = [
         "| env | method | transitions | epochs | final losses | per dataset: mean potential "
@@ -366,7 +385,7 @@ def report(registry: Registry, data: str = "auto", max_states: int = MAX_STATES)
         "|---|---|---:|---|---|---|---:|---:|---|",
     ]
     body = (
-        informativeness_section(registry, data, max_states)
+        informativeness_section(registry, data, max_states, measured)
         + ["", "## Causal bounds", ""]
         + causal_summary(registry)
         + ["", "## All checkpoints", ""]
@@ -398,6 +417,13 @@ def build_parser() -> OneLineErrorParser:
         help="states drawn from Minari data",
     )
     p.add_argument("--out", type=Path, default=None, help="write the markdown here")
+    p.add_argument(
+        "--cards",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also write a model card per checkpoint: DIR/<env_id>/<method>.md",
+    )
     return p
 
 
@@ -407,10 +433,18 @@ def _main(argv: Sequence[str] | None) -> int:
     torch.set_num_threads(1)  # the potentials are numpy; torch only loads Minari data
     args = build_parser().parse_args(argv)
     reg = load_registry(args.registry) if args.registry else package_registry()
-    text = report(reg, args.data, args.max_states)
+    measured = measure_all(reg, args.data, args.max_states)
+    text = report(reg, args.data, args.max_states, measured)
     print(text)
     if args.out:
         args.out.write_text(text)
+    if args.cards:
+        from potentials.model_cards import write_card
+
+        for m in measured:
+            entry = reg.checkpoints[(m.env_id, m.method)]
+            write_card(args.cards, _metadata(entry), entry, m)
+        print(f"wrote {len(measured)} model cards under {args.cards}")
     return 0
 
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import confounded_envs
 from confounded_envs.checkpoints import CheckpointMetadata, checkpoint_paths, save_checkpoint
+from confounded_envs.provenance import library_versions
 from potentials.diskfull import disk_full_is_user_error
 from potentials.normalisation import Normaliser, RewardScale
 from potentials.training import FitOutput
@@ -74,6 +75,7 @@ def write_checkpoint(
         + f" on {platform.node() or 'unknown'}",
         phi_mean=phi_mean,
         phi_mean_data=phi_mean_data,
+        versions=library_versions(),
     )
     stem = checkpoint_stem(out_dir, tr.env_id, method)
     # A half-written pair would only fail its sha256 check later: delete it, say why.

@@ -28,6 +28,7 @@ from minari.data_collector import EpisodeBuffer
 from minari.storage.datasets_root_dir import get_dataset_path
 
 from confounded_envs.errors import UserError
+from confounded_envs.provenance import requirements
 from confounded_envs.registry import package_registry
 from potentials.diskfull import DiskFullError, disk_full_is_user_error
 
@@ -232,6 +233,20 @@ def episode_field(episode: Any, name: str) -> np.ndarray:
     return np.asarray(value)
 
 
+def code_permalink() -> str:
+    """What made the dataset: the package version and, from a git checkout, its commit.
+
+    The project has no public URL yet, so this names the code rather than linking it;
+    docs/datasets.md says so.
+    """
+    import confounded_envs
+    from confounded_envs.provenance import source_revision
+
+    rev = source_revision()
+    where = f", git {rev}" if rev else ""
+    return f"confounded-envs {confounded_envs.__version__}{where}: potentials/collect"
+
+
 def write_dataset(
     dataset_id: str,
     episodes: Sequence[Mapping[str, np.ndarray]] | Iterable[Any],
@@ -294,8 +309,8 @@ def write_dataset(
                 eval_env=spec,
                 algorithm_name=algorithm_name,
                 author=author,
-                author_email="n/a",
-                code_permalink="potentials/collect/ (confounded-envs)",
+                code_permalink=code_permalink(),
+                requirements=requirements(),
                 ref_min_score=ref_min_score,
                 ref_max_score=ref_max_score,
                 num_episodes_average_score=int((metadata or {}).get("ref_episodes", 100)),

@@ -36,6 +36,7 @@ from confounded_envs.benchmark.results import (
 )
 from confounded_envs.benchmark.snapshots import find_snapshot
 from confounded_envs.errors import UserError
+from confounded_envs.provenance import FIT_LIBRARIES, library_versions, source_revision
 
 __all__ = ["JobResult", "JobContext", "prepare_job", "check_compatible", "versions"]
 
@@ -150,16 +151,10 @@ def check_compatible(
 
 
 def versions() -> dict[str, str]:
-    import stable_baselines3
-    import torch
-
-    import confounded_envs
-
-    return {
-        "confounded_envs": confounded_envs.__version__,
-        "stable_baselines3": stable_baselines3.__version__,
-        "torch": torch.__version__,
-    }
+    """The libraries that decide a run's numbers, and the source's git commit when known."""
+    out = library_versions((*FIT_LIBRARIES, "stable-baselines3"))
+    revision = source_revision()
+    return {**out, "git": revision} if revision else out
 
 
 def prepare_job(

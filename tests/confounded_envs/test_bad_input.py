@@ -313,6 +313,8 @@ def test_checkpoint_json_syntax_error_names_the_file(tmp_path):
         ({"base_obs_dim": 12}, r"obs_dim 10 \+ 1 hidden dims != base_obs_dim 12"),
         ({"mask": [2, 2]}, r"mask \[2, 2\] must list distinct dims"),
         ({"mask": [11]}, r"mask \[11\] must list distinct dims in \[0, base_obs_dim=11\)"),
+        ({"versions": {"torch": 2}}, r"field versions must map library names to version"),
+        ({"versions": ["torch"]}, r"field versions must map library names to version"),
     ],
 )
 def test_checkpoint_metadata_structure_names_the_field(tmp_path, fields, match):

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import gymnasium as gym
@@ -41,6 +42,11 @@ def test_tiny_dataset_metadata(tiny_dataset):
     assert "random" in meta["algorithm_name"] and meta["author"] and meta["description"]
     assert meta["budget"] == 0 and meta["seed"] == 0 and "record_seed" in meta
     assert meta["ref_min_score"] < meta["ref_max_score"]
+    # Provenance: pinned requirements, the code that made it, no placeholder fields.
+    assert f"mujoco=={version('mujoco')}" in meta["requirements"]
+    assert f"gymnasium=={version('gymnasium')}" in meta["requirements"]
+    assert meta["code_permalink"].startswith("confounded-envs ")
+    assert "n/a" not in {str(meta.get("author_email")), str(meta.get("author"))}
     rets = np.array([ep.rewards.sum() for ep in ds.iterate_episodes()])
     assert meta["mean_return"] == pytest.approx(rets.mean())
     score = minari.get_normalized_score(ds, rets)

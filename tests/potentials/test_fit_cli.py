@@ -65,6 +65,10 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
     assert meta["method"] == method and meta["datasets"] == tiny_levels
     assert meta["mask"] == [2] and meta["obs_dim"] == 10
     assert meta["hyperparameters"]["seed"] == 0
+    import torch  # provenance: the versions the fit ran with
+
+    assert meta["versions"]["torch"] == torch.__version__
+    assert set(meta["versions"]) >= {"gymnasium", "mujoco", "numpy", "torch"}
     if method == "causal":  # the constant of shaping="constant", on the committed sample
         assert meta["phi_mean_data"] == "tests/data/hopper_sample.npz"
         obs = np.load(Path(__file__).parents[1] / "data" / "hopper_sample.npz")["obs"]

@@ -1,0 +1,59 @@
+"""Which library versions made a file: checkpoints, datasets and run folders record them.
+
+One owner for the list and the lookup, so a checkpoint's JSON, a Minari dataset's
+``requirements`` and a run's ``config.json`` name the same packages the same way.
+
+    >>> from confounded_envs.provenance import library_versions
+    >>> sorted(library_versions(("numpy", "gymnasium")))
+    ['gymnasium', 'numpy']
+"""
+
+from __future__ import annotations
+
+import subprocess
+from collections.abc import Iterable
+from functools import cache
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+__all__ = ["FIT_LIBRARIES", "library_versions", "requirements", "source_revision"]
+
+# What decides a potential's numbers: the simulator, the env API, the arrays, the nets.
+FIT_LIBRARIES = ("confounded-envs", "gymnasium", "mujoco", "numpy", "torch")
+
+
+def library_versions(names: Iterable[str] = FIT_LIBRARIES) -> dict[str, str]:
+    """``{distribution: version}`` of the installed ones (a missing one is left out)."""
+    out = {}
+    for name in names:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            continue
+    return out
+
+
+def requirements(names: Iterable[str] = ("gymnasium", "mujoco")) -> list[str]:
+    """Pinned requirement strings (``"mujoco==3.3.0"``), as Minari's ``requirements``."""
+    return [f"{k}=={v}" for k, v in library_versions(names).items()]
+
+
+@cache
+def source_revision() -> str | None:
+    """The git commit of the source tree this package runs from, or None (installed
+    from a wheel, or no git): a permalink to the code where no public URL exists."""
+    root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists():
+        return None
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True, text=True, timeout=10, check=True,
+        )  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    dirty = subprocess.run(
+        ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+        capture_output=True, text=True, timeout=10,
+    ).stdout.strip()  # fmt: skip
+    return out.stdout.strip() + ("-dirty" if dirty else "")
