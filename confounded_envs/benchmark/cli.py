@@ -169,6 +169,12 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="keep a finished run's replay buffer (deleted by default; extending a run needs it)",
     )
+    p.add_argument(
+        "--tensorboard-log",
+        metavar="DIR",
+        help="also log to TensorBoard: one run per run folder under DIR (eval and training "
+        "returns, the shaping term, SAC's losses); needs the tensorboard package",
+    )
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="where jobs run")
     p.add_argument(
         "--workers", type=positive_int, default=1, help="parallel jobs (local processes)"
@@ -386,7 +392,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         engine=args.engine,
         precision=args.precision,
         keep_buffers=args.keep_buffers,
+        tensorboard_log=args.tensorboard_log,
     )
+    if args.tensorboard_log:  # before any training: the package is there, the dir writable
+        from confounded_envs.benchmark.tensorboard import check_log_dir
+
+        check_log_dir(args.tensorboard_log)
     if not args.no_preflight:
         plan.preflight(jobs)
     results = executors.run_jobs(

@@ -200,6 +200,8 @@ class RunConfig:
         precision: ``"fp32"`` or ``"bf16"`` matmuls (batched engine; falls back to fp32
             on a CPU without native bf16, recorded in config.json).
         keep_buffers: keep a finished run's replay buffer (deleted by default).
+        tensorboard_log: also log to TensorBoard, one run per run folder under this
+            directory (``None``: CSV only).
     """
 
     env_id: str
@@ -220,11 +222,14 @@ class RunConfig:
     engine: str = "sb3"
     precision: str = "fp32"
     keep_buffers: bool = False
+    tensorboard_log: str | None = None
 
     # Fields a rerun may change without invalidating the saved run: a larger budget
     # continues it, snapshot cadence and paths only say where/how often to save. The
     # batched engine's snapshots end episodes, so there its cadence is part of the run.
-    _MUTABLE = ("total_steps", "snapshot_every", "out", "checkpoint_dir", "registry")
+    _MUTABLE = (
+        "total_steps", "snapshot_every", "out", "checkpoint_dir", "registry", "tensorboard_log"
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         if isinstance(self.sac, dict):

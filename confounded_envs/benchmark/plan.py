@@ -90,9 +90,9 @@ def plan_jobs(
     Raises:
         UserError: an unknown method, or an env ID the method cannot train on.
     """
-    for name in ("out", "checkpoint_dir", "registry"):
+    for name in ("out", "checkpoint_dir", "registry", "tensorboard_log"):
         if settings.get(name) is not None:
-            settings[name] = str(Path(settings[name]).resolve())
+            settings[name] = str(Path(settings[name]).expanduser().resolve())
     template = RunConfig(env_id="", method="none", seed=0, **settings)
     methods, seeds = [check_arm(m) for m in methods], list(seeds)
     jobs, seen = [], set()

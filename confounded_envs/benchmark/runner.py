@@ -21,7 +21,7 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
@@ -34,8 +34,13 @@ from confounded_envs.benchmark.results import (
     read_done,
     run_dir,
 )
-from confounded_envs.benchmark.snapshots import find_snapshot
+from confounded_envs.benchmark.snapshots import find_snapshot, snapshot_step
 from confounded_envs.errors import UserError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from confounded_envs.benchmark.tensorboard import TensorBoardLog
 
 __all__ = ["JobResult", "JobContext", "prepare_job", "check_compatible", "versions"]
 
@@ -66,7 +71,9 @@ class JobResult:
 
 @dataclass
 class JobContext:
-    """A job ready to train: its envs, its newest snapshot (or None) and its writer."""
+    """A job ready to train: its envs, its newest snapshot (or None), its CSV writer and
+    (with ``--tensorboard-log``) its TensorBoard run. Engines log through its ``log_*``
+    methods, so both engines write the same CSV rows and TensorBoard scalars."""
 
     cfg: RunConfig
     env: gym.Env
@@ -77,6 +84,30 @@ class JobContext:
     applied: dict[str, Any] = field(default_factory=dict)
     start_time: float = field(default_factory=time.time)
     lock_fd: int | None = None
+    tb: TensorBoardLog | None = None
+
+    def log_eval(self, t: int, returns: np.ndarray) -> None:
+        self.writer.write_eval(t, returns)
+        if self.tb is not None:
+            self.tb.eval(t, returns)
+
+    def log_episode(
+        self, t: int, episode: int, ret: float, length: int, shaped: float, shaping_sq: float
+    ) -> None:
+        """A training episode: true and shaped return, length, sum of squared shaping terms."""
+        self.writer.write_train_episode(t, episode, ret, length, shaped)
+        if self.tb is not None:
+            self.tb.episode(t, ret, length, shaped, shaping_sq)
+
+    def log_losses(self, t: int, losses: dict[str, float]) -> None:
+        if self.tb is not None:
+            self.tb.losses(t, losses)
+
+    def sync(self) -> None:
+        """The logs up to now on disk (before a snapshot that resumes here)."""
+        self.writer.sync()
+        if self.tb is not None:
+            self.tb.flush()
 
     def finish(self, timesteps: int) -> JobResult:
         """Mark the run done at ``timesteps``; the result to report."""
@@ -89,6 +120,9 @@ class JobContext:
     def close(self) -> None:
         self.env.close()
         self.eval_env.close()
+        if self.tb is not None:
+            self.tb.close()
+            self.tb = None
         if self.lock_fd is not None:
             os.close(self.lock_fd)  # releases the lock
             self.lock_fd = None
@@ -205,7 +239,14 @@ def prepare_job(
             }
         )
         (directory / DONE_FILE).unlink(missing_ok=True)  # a larger budget: not done any more
+        tb = None
+        if cfg.tensorboard_log:
+            from confounded_envs.benchmark.tensorboard import TensorBoardLog
+
+            tb = TensorBoardLog(cfg.tensorboard_log, key, cfg.method, cfg.seed,
+                                resume_step=snapshot_step(snapshot))  # fmt: skip
+            cleanup.callback(tb.close)
         job = JobContext(cfg, env, eval_env, snapshot, writer, JobResult.of(cfg, "skipped"),
-                         applied, lock_fd=lock)  # fmt: skip
+                         applied, lock_fd=lock, tb=tb)  # fmt: skip
         cleanup.pop_all()  # the job owns them now: JobContext.close releases them
     return job

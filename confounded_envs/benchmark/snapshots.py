@@ -7,11 +7,12 @@ snapshot: ``snapshot``, or ``snapshot.old`` when the swap was cut short.
 
 from __future__ import annotations
 
+import json
 import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["SNAPSHOT", "write_snapshot", "find_snapshot"]
+__all__ = ["SNAPSHOT", "write_snapshot", "find_snapshot", "snapshot_step"]
 
 SNAPSHOT, SNAPSHOT_TMP, SNAPSHOT_OLD = "snapshot", "snapshot.tmp", "snapshot.old"
 
@@ -35,3 +36,10 @@ def find_snapshot(directory: Path) -> Path | None:
         if (directory / name / "state.json").is_file():
             return directory / name
     return None
+
+
+def snapshot_step(snapshot: Path | None) -> int:
+    """The step a snapshot resumes at (its ``state.json``), or 0 for no snapshot."""
+    if snapshot is None:
+        return 0
+    return int(json.loads((snapshot / "state.json").read_text())["timesteps"])

@@ -21,7 +21,7 @@ from confounded_envs.benchmark.config import RunConfig
 from confounded_envs.benchmark.envs import env_key
 from confounded_envs.benchmark.results import run_dir
 from confounded_envs.benchmark.runner import JobContext, JobResult, prepare_job
-from confounded_envs.benchmark.snapshots import find_snapshot
+from confounded_envs.benchmark.snapshots import find_snapshot, snapshot_step
 
 __all__ = ["Unit", "make_units", "run_unit", "run_job", "MAX_SEEDS_PER_PROCESS"]
 
@@ -34,10 +34,7 @@ _FULL_SIZED = ("full",)
 
 def _resume_step(cfg: RunConfig) -> int:
     key = env_key(cfg.env_id, cfg.method)
-    snapshot = find_snapshot(run_dir(cfg.out, key, cfg.method, cfg.seed))
-    if snapshot is None:
-        return 0
-    return int(json.loads((snapshot / "state.json").read_text())["timesteps"])
+    return snapshot_step(find_snapshot(run_dir(cfg.out, key, cfg.method, cfg.seed)))
 
 
 def _group_key(cfg: RunConfig) -> str:

@@ -23,10 +23,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 from confounded_envs.benchmark.config import RunConfig
 from confounded_envs.benchmark.envs import env_key
 from confounded_envs.benchmark.evaluation import eval_index_of, evaluate_policy, resume_seed
-from confounded_envs.benchmark.results import ResultWriter
 from confounded_envs.benchmark.runner import JobContext
 from confounded_envs.benchmark.sac import SplitLRSAC, make_sac, without_log_folder
 from confounded_envs.benchmark.snapshots import write_snapshot
+from confounded_envs.benchmark.tensorboard import LOSS_EVERY
 from confounded_envs.errors import UserError
 
 __all__ = ["run_sb3_job", "save_snapshot", "BUFFER_FILE"]
@@ -67,16 +67,10 @@ def _load_snapshot(snapshot: Path, env: Any, cfg: RunConfig) -> tuple[SplitLRSAC
 class ProtocolCallback(BaseCallback):
     """Logs training episodes' true returns; evaluates and snapshots on schedule."""
 
-    def __init__(
-        self,
-        cfg: RunConfig,
-        writer: ResultWriter,
-        eval_env: Any,
-        episodes: int,
-        progress: str = "none",
-    ):
+    def __init__(self, job: JobContext, episodes: int, progress: str = "none"):
         super().__init__()
-        self.cfg, self.writer, self.eval_env = cfg, writer, eval_env
+        self.job, self.cfg, self.eval_env = job, job.cfg, job.eval_env
+        cfg = job.cfg
         self.episodes, self.progress = episodes, progress
         self.tag = f"{env_key(cfg.env_id, cfg.method)}/{cfg.method}/seed{cfg.seed}"
         self._eval_index: int | None = None  # the evaluation that fell due, not yet run
@@ -86,6 +80,7 @@ class ProtocolCallback(BaseCallback):
     def _on_training_start(self) -> None:
         n = self.training_env.num_envs
         self._ret, self._shaped, self._len = np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
+        self._sq = np.zeros(n)  # sum of squared shaping terms (TensorBoard's shaping std)
         if self.progress == "bar":
             from tqdm.auto import tqdm
 
@@ -102,21 +97,32 @@ class ProtocolCallback(BaseCallback):
         rewards, dones, infos = self.locals["rewards"], self.locals["dones"], self.locals["infos"]
         t = self.model.num_timesteps
         for i, info in enumerate(infos):
-            self._ret[i] += float(info.get("original_reward", rewards[i]))
+            true = float(info.get("original_reward", rewards[i]))
+            self._ret[i] += true
             self._shaped[i] += float(rewards[i])
+            self._sq[i] += (float(rewards[i]) - true) ** 2
             self._len[i] += 1
             if dones[i]:
-                self.writer.write_train_episode(
-                    t, self.episodes, self._ret[i], self._len[i], self._shaped[i]
+                self.job.log_episode(
+                    t, self.episodes, self._ret[i], self._len[i], self._shaped[i], self._sq[i]
                 )
                 self.episodes += 1
-                self._ret[i] = self._shaped[i] = self._len[i] = 0
+                self._ret[i] = self._shaped[i] = self._sq[i] = self._len[i] = 0
+        if t % LOSS_EVERY == 0 and self.job.tb is not None:
+            self._log_losses(t)
         if self._eval_due(t):
             self._eval_index = eval_index_of(t, self.cfg.eval_every)
         self._snapshot_due_now = self._snapshot_due_now or self._snapshot_due(t)
         if self._bar is not None:
             self._bar.update(len(infos))
         return True
+
+    def _log_losses(self, t: int) -> None:
+        # SB3 records the latest gradient step's means here (cleared by its dumps, which
+        # come after this callback within a step, so they are present after warm-up).
+        logged = self.model.logger.name_to_value
+        names = {"train/critic_loss": "critic_loss", "train/actor_loss": "actor_loss"}
+        self.job.log_losses(t, {v: float(logged[k]) for k, v in names.items() if k in logged})
 
     # Evaluation and snapshot wait for the next rollout (or the end of training), so the
     # gradient steps of step t are done: see the module docstring. With train_freq > 1
@@ -141,9 +147,9 @@ class ProtocolCallback(BaseCallback):
             self._evaluate(t, self._eval_index)
             self._eval_index = None
         if self._snapshot_due_now:
-            self.writer.sync()  # the rows up to t on disk before the snapshot that resumes at t
+            self.job.sync()  # the rows up to t on disk before the snapshot that resumes at t
             model = cast(SplitLRSAC, self.model)  # run_job trains a SplitLRSAC
-            save_snapshot(model, self.writer.dir, {"timesteps": t, "episodes": self.episodes})
+            save_snapshot(model, self.job.writer.dir, {"timesteps": t, "episodes": self.episodes})
             self._snapshot_due_now = False
 
     def _evaluate(self, t: int, index: int) -> None:
@@ -154,7 +160,7 @@ class ProtocolCallback(BaseCallback):
             run_seed=self.cfg.seed,
             eval_index=index,
         )
-        self.writer.write_eval(t, returns)
+        self.job.log_eval(t, returns)
         msg = f"[{self.tag}] step {t}: eval return {returns.mean():.1f} +- {returns.std():.1f}"
         if self._bar is not None:
             self._bar.set_postfix_str(f"eval {returns.mean():.1f}")
@@ -175,7 +181,7 @@ def run_sb3_job(job: JobContext, progress: str = "none") -> int:
         job.result.resumed_from = start
     if start < cfg.total_steps:
         without_log_folder(model)
-        callback = ProtocolCallback(cfg, writer, job.eval_env, episodes, progress)
+        callback = ProtocolCallback(job, episodes, progress)
         model.learn(
             cfg.total_steps - start, callback=callback, reset_num_timesteps=job.snapshot is None
         )

@@ -25,6 +25,7 @@ from confounded_envs.benchmark.engines.batched.sac import BatchedSAC, SACHyper
 from confounded_envs.benchmark.engines.batched.snapshot import delete_buffer, load_seed, save_seed
 from confounded_envs.benchmark.evaluation import eval_index_of, eval_seeds, resume_seed
 from confounded_envs.benchmark.runner import JobContext
+from confounded_envs.benchmark.tensorboard import LOSS_EVERY
 from confounded_envs.errors import UserError
 
 __all__ = ["run_batched", "engine_settings", "resolve_device"]
@@ -56,16 +57,17 @@ class _Seed:
     obs: np.ndarray = field(default_factory=lambda: np.zeros(0))
     ret: float = 0.0
     shaped: float = 0.0
+    shaping_sq: float = 0.0  # sum of squared shaping terms (TensorBoard's shaping std)
     length: int = 0
     episodes: int = 0
 
     def reset(self, seed: int | None) -> None:
         self.obs, _ = self.job.env.reset(seed=seed)
-        self.ret = self.shaped = 0.0
+        self.ret = self.shaped = self.shaping_sq = 0.0
         self.length = 0
 
     def end_episode(self, t: int) -> None:
-        self.job.writer.write_train_episode(t, self.episodes, self.ret, self.length, self.shaped)
+        self.job.log_episode(t, self.episodes, self.ret, self.length, self.shaped, self.shaping_sq)
         self.episodes += 1
 
 
@@ -135,8 +137,10 @@ def _step_envs(members: list[_Seed], actions: np.ndarray, t: int) -> None:
         env = m.job.env
         next_obs, reward, terminated, truncated, info = env.step(_to_env(a, env.action_space))
         m.buffer.add(m.obs, a, float(reward), next_obs, bool(terminated))
-        m.ret += float(info.get("original_reward", reward))
+        true = float(info.get("original_reward", reward))
+        m.ret += true
         m.shaped += float(reward)
+        m.shaping_sq += (float(reward) - true) ** 2
         m.length += 1
         m.obs = next_obs
         if terminated or truncated:
@@ -169,7 +173,7 @@ def _evaluate(sac: BatchedSAC, members: list[_Seed], t: int, progress: str) -> N
                 returns[i, k] += float(info.get("original_reward", r))
                 live[i] = not (term or trunc)
     for m, r in zip(members, returns, strict=True):
-        m.job.writer.write_eval(t, r)
+        m.job.log_eval(t, r)
     if progress == "log":
         means = " ".join(f"{r.mean():.1f}" for r in returns)
         tags = ",".join(str(m.job.cfg.seed) for m in members)
@@ -184,8 +188,17 @@ def _snapshot(sac: BatchedSAC, members: list[_Seed], t: int) -> None:
         if m.length:
             m.end_episode(t)
         m.reset(resume_seed(m.job.cfg.seed, t))
-        m.job.writer.sync()  # the rows up to t on disk before the snapshot that resumes at t
+        m.job.sync()  # the rows up to t on disk before the snapshot that resumes at t
         save_seed(m.job.writer.dir, sac, i, m.buffer, {"timesteps": t, "episodes": m.episodes})
+
+
+def _log_losses(members: list[_Seed], losses: dict[str, torch.Tensor], t: int) -> None:
+    """Each seed's latest losses (the actor's from its latest update) to TensorBoard."""
+    if all(m.job.tb is None for m in members):
+        return  # no transfer from the device when nobody reads them
+    values = {k: v.float().cpu().numpy() for k, v in losses.items()}
+    for i, m in enumerate(members):
+        m.job.log_losses(t, {k: float(v[i]) for k, v in values.items()})
 
 
 def run_batched(jobs: Sequence[JobContext], applied: dict[str, str], progress: str = "none") -> int:
@@ -203,10 +216,13 @@ def run_batched(jobs: Sequence[JobContext], applied: dict[str, str], progress: s
         bar = tqdm(total=cfg.total_steps, initial=start, unit="step", mininterval=1.0,
                    desc=f"{jobs[0].result.env}/{cfg.method} batched x{len(jobs)}",
                    dynamic_ncols=True)  # fmt: skip
+    losses: dict[str, torch.Tensor] = {}
     for t in range(start + 1, cfg.total_steps + 1):
         _step_envs(members, _actions(sac, members, t, cfg.sac.learning_starts), t)
         if t > cfg.sac.learning_starts:
-            sac.update(_batch(sac, members, cfg.sac.batch_size))
+            losses.update(sac.update(_batch(sac, members, cfg.sac.batch_size)))
+            if t % LOSS_EVERY == 0:
+                _log_losses(members, losses, t)
         final = t == cfg.total_steps
         if t % cfg.eval_every == 0 or final:
             _evaluate(sac, members, t, progress)
