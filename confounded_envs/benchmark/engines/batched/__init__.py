@@ -2,5 +2,6 @@
 
 ``nets`` (stacked MLPs, one ``baddbmm`` a layer), ``sac`` (the update), ``buffer`` (one
 replay buffer a seed), ``snapshot`` (safetensors + npz + JSON), ``precision`` (bf16 or
-fp32), ``runner`` (the protocol loop). See docs/benchmark.md, "Engines".
+fp32), ``runner`` (the protocol loop), ``policy`` (a run folder's deterministic policy).
+See docs/benchmark.md, "Engines".
 """

@@ -14,12 +14,12 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import torch
 
 from confounded_envs.benchmark.engines.batched.buffer import FIELDS, ReplayBuffer
+from confounded_envs.benchmark.engines.batched.policy import to_env
 from confounded_envs.benchmark.engines.batched.precision import resolve_precision
 from confounded_envs.benchmark.engines.batched.sac import BatchedSAC, SACHyper
 from confounded_envs.benchmark.engines.batched.snapshot import delete_buffer, load_seed, save_seed
@@ -79,12 +79,7 @@ def _dims(jobs: Sequence[JobContext]) -> tuple[int, int]:
 
 
 def _hyper(jobs: Sequence[JobContext]) -> SACHyper:
-    s = jobs[0].cfg.sac
-    return SACHyper(
-        policy_lr=s.policy_lr, q_lr=s.q_lr, alpha=float(s.ent_coef), gamma=s.gamma, tau=s.tau,
-        policy_frequency=int(s.policy_frequency or 2), net_arch=tuple(s.net_arch),
-        residual_blocks=s.residual_blocks,
-    )  # fmt: skip
+    return SACHyper.from_config(jobs[0].cfg.sac)
 
 
 def _setup(
@@ -116,11 +111,6 @@ def _setup(
     return sac, members, starts.pop()
 
 
-def _to_env(action: np.ndarray, space: Any) -> np.ndarray:
-    """``[-1, 1]`` -> the action space's bounds (SB3's unscaling)."""
-    return space.low + 0.5 * (action + 1.0) * (space.high - space.low)
-
-
 def _actions(sac: BatchedSAC, members: list[_Seed], t: int, warmup: int) -> np.ndarray:
     if t <= warmup:  # uniform warm-up actions, from each seed's own numpy stream
         return np.stack([m.buffer.rng.uniform(-1, 1, sac.act_dim) for m in members]).astype(
@@ -133,7 +123,7 @@ def _actions(sac: BatchedSAC, members: list[_Seed], t: int, warmup: int) -> np.n
 def _step_envs(members: list[_Seed], actions: np.ndarray, t: int) -> None:
     for m, a in zip(members, actions, strict=True):
         env = m.job.env
-        next_obs, reward, terminated, truncated, info = env.step(_to_env(a, env.action_space))
+        next_obs, reward, terminated, truncated, info = env.step(to_env(a, env.action_space))
         m.buffer.add(m.obs, a, float(reward), next_obs, bool(terminated))
         m.ret += float(info.get("original_reward", reward))
         m.shaped += float(reward)
@@ -165,7 +155,7 @@ def _evaluate(sac: BatchedSAC, members: list[_Seed], t: int, progress: str) -> N
                 if not live[i]:
                     continue
                 env = m.job.eval_env
-                obs[i], r, term, trunc, info = env.step(_to_env(actions[i], env.action_space))
+                obs[i], r, term, trunc, info = env.step(to_env(actions[i], env.action_space))
                 returns[i, k] += float(info.get("original_reward", r))
                 live[i] = not (term or trunc)
     for m, r in zip(members, returns, strict=True):

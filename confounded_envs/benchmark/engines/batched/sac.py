@@ -18,11 +18,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 
 from confounded_envs.benchmark.engines.batched.nets import Actor, TwinCritic
 from confounded_envs.benchmark.engines.batched.precision import autocast
+
+if TYPE_CHECKING:
+    from confounded_envs.benchmark.config import SACConfig
 
 __all__ = ["SACHyper", "BatchedSAC", "seed_generator"]
 
@@ -39,6 +43,15 @@ class SACHyper:
     policy_frequency: int = 2
     net_arch: tuple[int, ...] = (256, 256)
     residual_blocks: int = 0
+
+    @classmethod
+    def from_config(cls, s: SACConfig) -> SACHyper:
+        """The update's settings of a run's ``SACConfig`` (the runner's and the loader's)."""
+        return cls(
+            policy_lr=s.policy_lr, q_lr=s.q_lr, alpha=float(s.ent_coef), gamma=s.gamma,
+            tau=s.tau, policy_frequency=int(s.policy_frequency or 2),
+            net_arch=tuple(s.net_arch), residual_blocks=s.residual_blocks,
+        )  # fmt: skip
 
 
 def seed_generator(seed: int, device: torch.device | str = "cpu") -> torch.Generator:
