@@ -4,6 +4,10 @@
 #              scales (beta, Table "SAC PBRS Scaling Factors") and the masks to register.
 #              Each mask becomes the ID Confounded<base>-mask<dims joined by _>,
 #              0-based indices into the base observation vector.
+#              ref_scores: reference returns for D4RL-style normalised scores (random: a
+#              uniform random policy; sac: full-state SAC at the evidence plan's budget),
+#              each with its command, budget and date; written by
+#              benchmarks/reference_scores.py.
 # checkpoints: per env ID and shaping method, a pretrained potential: the safetensors
 #              weights path (relative to the confounded_envs package), its sha256 and
 #              the sha256 of the JSON metadata beside it. Users add their own with a
@@ -24,6 +28,12 @@ tasks:
       "5_6": torso x- and z-velocity
       "1_2_3_4": torso and all joint angles
       "7_8_9_10": torso and all joint angular velocities
+    ref_scores:
+      random:
+        score: 16.6688
+        budget: 100 episodes
+        command: "python benchmarks/reference_scores.py random --tasks Hopper-v5 --episodes 100"
+        date: "2026-12-18"
   HalfCheetah-v5:
     name: halfcheetah
     obs_dim: 17
@@ -33,6 +43,12 @@ tasks:
       "1": torso angle
       "3": back shin joint angle
       "8": torso x-velocity
+    ref_scores:
+      random:
+        score: -279.7103
+        budget: 100 episodes
+        command: "python benchmarks/reference_scores.py random --tasks HalfCheetah-v5 --episodes 100"
+        date: "2026-12-18"
   Walker2d-v5:
     name: walker2d
     obs_dim: 17
@@ -42,6 +58,12 @@ tasks:
       "6": left leg (knee) joint angle
       "8": torso x-velocity
       "10": torso angular velocity
+    ref_scores:
+      random:
+        score: 1.7700
+        budget: 100 episodes
+        command: "python benchmarks/reference_scores.py random --tasks Walker2d-v5 --episodes 100"
+        date: "2026-12-18"
   Ant-v5:
     name: ant
     obs_dim: 105
@@ -50,6 +72,12 @@ tasks:
     masks:
       "13": torso x-velocity
       "16": torso angular velocity about x
+    ref_scores:
+      random:
+        score: -45.6618
+        budget: 100 episodes
+        command: "python benchmarks/reference_scores.py random --tasks Ant-v5 --episodes 100"
+        date: "2026-12-18"
   AdroitHandDoor-v1:
     name: door
     obs_dim: 39
@@ -58,6 +86,12 @@ tasks:
     beta: {causal: 0.1, cql: 0.1, trex: 1.0}
     masks:
       "1": horizontal arm joint angle (ARRy)
+    ref_scores:
+      random:
+        score: -45.5593
+        budget: 100 episodes
+        command: "python benchmarks/reference_scores.py random --tasks AdroitHandDoor-v1 --episodes 100"
+        date: "2026-12-18"
   AdroitHandRelocate-v1:
     name: relocate
     obs_dim: 39
@@ -66,6 +100,12 @@ tasks:
     beta: {causal: 0.1, cql: 0.1, trex: 1.0}
     masks:
       "36": x-distance from the ball to the target
+    ref_scores:
+      random:
+        score: 10.7898
+        budget: 100 episodes
+        command: "python benchmarks/reference_scores.py random --tasks AdroitHandRelocate-v1 --episodes 100"
+        date: "2026-12-18"
 checkpoints:
   ConfoundedAnt-v5-mask13:
     causal:

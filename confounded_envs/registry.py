@@ -35,10 +35,11 @@ A registry file is YAML of this shape (``path`` relative to the file)::
 from __future__ import annotations
 
 import functools
+import math
 import os
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -112,6 +113,23 @@ class TaskEntry:
     beta: dict[str, float]
     masks: dict[tuple[int, ...], str]
     requires: str | None = None
+    ref_scores: dict[str, RefScore] = field(default_factory=dict)
+    """reference returns by policy (:data:`REF_POLICIES`), for normalised scores"""
+
+
+REF_POLICIES = ("random", "sac")
+"""``random``: a uniform random policy; ``sac``: full-state SAC at the evidence plan's budget."""
+
+
+@dataclass(frozen=True)
+class RefScore:
+    """A reference return of a base task and how it was measured."""
+
+    score: float
+    command: str
+    date: str
+    budget: str = ""
+    """what it cost: episodes for a random policy; steps and seeds for SAC"""
 
 
 @dataclass(frozen=True)
@@ -179,7 +197,28 @@ def _parse_task(base_id: str, t: Any, source: Path) -> TaskEntry:
         beta={k: _number(v, source, f"{where}.beta.{k}", float) for k, v in betas.items()},
         masks={_mask_key(k, source, f"{where}.masks"): str(v) for k, v in masks.items()},
         requires=None if t.get("requires") is None else str(t["requires"]),
+        ref_scores=_parse_refs(t.get("ref_scores"), source, f"{where}.ref_scores"),
     )
+
+
+def _parse_refs(refs: Any, source: Path, where: str) -> dict[str, RefScore]:
+    if refs is None:
+        return {}
+    out = {}
+    for policy, r in _mapping(refs, source, where).items():
+        at = f"{where}.{policy}"
+        if policy not in REF_POLICIES:
+            raise _fail(source, at, f"is not a reference policy; use one of {REF_POLICIES}.")
+        r = _mapping(r, source, at)
+        for key in ("score", "command", "date"):
+            if key not in r:
+                raise _fail(source, at, f"lacks '{key}:'.")
+        score = _number(r["score"], source, f"{at}.score", float)
+        if not math.isfinite(score):
+            raise _fail(source, f"{at}.score", "must be finite.")
+        out[str(policy)] = RefScore(score, str(r["command"]), str(r["date"]),
+                                    str(r.get("budget", "")))  # fmt: skip
+    return out
 
 
 def _parse_entry(env_id: str, method: str, e: Any, source: Path) -> CheckpointEntry:

@@ -302,7 +302,8 @@ def _add_summarize(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--ref-scores",
         default=None,
-        help="JSON: env ID or base task -> {min, max}, for D4RL-normalised scores",
+        help="JSON: env ID or base task -> {min, max}, for D4RL-normalised scores "
+        "(default: registry.yaml's random-policy and full-state SAC references)",
     )
     p.add_argument(
         "--plan",
@@ -418,9 +419,17 @@ def _cmd_summarize(args: argparse.Namespace) -> int:
     sm = _import("summarize")
     if not args.no_ci:
         _require("rliable", sm.RLIABLE_MISSING)
-    refs = sm.load_ref_scores(args.ref_scores) if args.ref_scores else {}
-    for spec in args.ref_minari:
-        refs.update(sm.ref_scores_from_minari(spec))
+    if args.ref_scores or args.ref_minari:  # given: they win over the registry's
+        refs = sm.load_ref_scores(args.ref_scores) if args.ref_scores else {}
+        for spec in args.ref_minari:
+            refs.update(sm.ref_scores_from_minari(spec))
+        given = ([f"--ref-scores {args.ref_scores}"] if args.ref_scores else []) + [
+            f"--ref-minari {spec}" for spec in args.ref_minari
+        ]
+        source, why = " and ".join(given), {}
+    else:
+        refs, why = sm.registry_ref_scores()
+        source = sm.REGISTRY_SOURCE
     opts = sm.SummaryOptions(
         window=args.window,
         baseline=args.baseline,
@@ -428,6 +437,8 @@ def _cmd_summarize(args: argparse.Namespace) -> int:
         reps=args.reps,
         confidence=args.confidence,
         ref_scores=refs,
+        ref_source=source,
+        ref_missing=why,
         max_steps=args.max_steps,
         budgets=args.budgets,
     )

@@ -337,6 +337,9 @@ class SummaryOptions:
     confidence: float = 0.95
     seed: int = 0
     ref_scores: dict[str, tuple[float, float]] = field(default_factory=dict)
+    # Where ref_scores came from (the D4RL section's caption), and why an env has none.
+    ref_source: str = ""
+    ref_missing: dict[str, str] = field(default_factory=dict)
     # Only evaluations at or before this step count: the tables of a given budget,
     # reproducible from runs that have since gone further.
     max_steps: int | None = None

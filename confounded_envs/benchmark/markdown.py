@@ -158,6 +158,23 @@ def _more_env_tables(per_env: pd.DataFrame, window: int) -> list[str]:
     return parts
 
 
+def _d4rl_section(per_env: pd.DataFrame, opts: SummaryOptions) -> str:
+    """The D4RL-normalised table with its source, or why there is none; envs without
+    reference scores are named with the reason (raw returns only there)."""
+    from confounded_envs.benchmark.refscores import missing_refs
+
+    source = opts.ref_source or "the given reference scores"
+    missing = missing_refs(per_env["env"], opts.ref_scores, opts.ref_missing, source)
+    why = "".join(f"\n- `{env}`: {reason}" for env, reason in missing.items())
+    head = "## D4RL-normalised best return per env\n\n"
+    if "d4rl_best_mean" not in per_env or len(missing) == per_env["env"].nunique():
+        return head + "None: raw returns only, as no env here has both reference scores." + why
+    text = head + f"100 (R - min) / (max - min), with min and max from {source}."
+    if why:
+        text += "\nRaw returns only (no reference scores) for:" + why
+    return text + "\n\n" + _env_md(per_env, "d4rl_best", _pm)
+
+
 def to_markdown(
     per_env: pd.DataFrame,
     agg: pd.DataFrame,
@@ -184,10 +201,7 @@ def to_markdown(
         "d4rl_best": "D4RL-normalised best return (100 (R - min) / (max - min))",
         "d4rl_final": "D4RL-normalised final return",
     }
-    if "d4rl_best_mean" in per_env:
-        parts.append(
-            "## D4RL-normalised best return per env\n\n" + _env_md(per_env, "d4rl_best", _pm)
-        )
+    parts.append(_d4rl_section(per_env, opts))
     ci_note = f" with {pct}% stratified-bootstrap CIs ({opts.reps} reps)" if opts.ci else ""
     for kind in agg["score"].unique() if not agg.empty else []:
         parts.append(

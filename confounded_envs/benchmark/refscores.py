@@ -19,7 +19,19 @@ from confounded_envs.benchmark.config import BASELINE
 from confounded_envs.benchmark.envs import base_id_of
 from confounded_envs.errors import UserError
 
-__all__ = ["normalise", "load_ref_scores", "ref_scores_from_minari"]
+__all__ = [
+    "REGISTRY_SOURCE",
+    "normalise",
+    "load_ref_scores",
+    "ref_scores_from_minari",
+    "registry_ref_scores",
+    "missing_refs",
+]
+
+REGISTRY_SOURCE = (
+    "registry.yaml's reference scores: a uniform random policy (0) and full-state SAC "
+    "at the evidence plan's budget (100)"
+)
 
 
 def normalise(
@@ -58,6 +70,34 @@ def normalise(
 def _ref_for(env: str, refs: dict[str, tuple[float, float]]) -> tuple[float, float] | None:
     """Reference scores of an env: its own ID first, then its base task."""
     return refs.get(env) or refs.get(base_id_of(env))
+
+
+def registry_ref_scores(
+    registry: Any = None,
+) -> tuple[dict[str, tuple[float, float]], dict[str, str]]:
+    """``(random, sac)`` of each registry task that has both, and why each other has none."""
+    from confounded_envs.registry import package_registry
+
+    refs, missing = {}, {}
+    for base, task in (registry or package_registry()).tasks.items():
+        r = task.ref_scores
+        if "random" in r and "sac" in r:
+            refs[base] = (r["random"].score, r["sac"].score)
+        else:
+            lacks = [p for p in ("random", "sac") if p not in r]
+            noun = "reference scores" if len(lacks) > 1 else "reference score"
+            missing[base] = f"registry.yaml has no {' and '.join(lacks)} {noun} for {base}"
+    return refs, missing
+
+
+def missing_refs(envs: Any, refs: dict[str, tuple[float, float]], why: dict[str, str],
+                 source: str) -> dict[str, str]:  # fmt: skip
+    """Why each of ``envs`` gets no D4RL score (raw returns only there)."""
+    out = {}
+    for env in sorted(set(envs)):
+        if _ref_for(env, refs) is None:
+            out[env] = why.get(base_id_of(env)) or why.get(env) or f"{env} is not in {source}"
+    return out
 
 
 def load_ref_scores(path: str | Path) -> dict[str, tuple[float, float]]:

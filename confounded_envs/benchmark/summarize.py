@@ -31,7 +31,13 @@ from confounded_envs.benchmark.compare import compare_arms
 from confounded_envs.benchmark.config import DISPLAY, METHOD_ORDER, SummaryOptions, order_methods
 from confounded_envs.benchmark.markdown import budget_markdown, to_markdown
 from confounded_envs.benchmark.prereg import Plan, load_plan
-from confounded_envs.benchmark.refscores import load_ref_scores, normalise, ref_scores_from_minari
+from confounded_envs.benchmark.refscores import (
+    REGISTRY_SOURCE,
+    load_ref_scores,
+    normalise,
+    ref_scores_from_minari,
+    registry_ref_scores,
+)
 from confounded_envs.benchmark.results import EVAL_FILE, read_result_csv
 from confounded_envs.benchmark.stats import (
     METRICS,
@@ -55,6 +61,8 @@ __all__ = [
     "aggregate",
     "load_ref_scores",
     "ref_scores_from_minari",
+    "registry_ref_scores",
+    "REGISTRY_SOURCE",
     "summarize",
     # moved to config, stats and markdown; importable from here as before
     "DISPLAY",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import types
@@ -276,3 +277,30 @@ def test_plots_do_not_import_summarize():
         "assert 'confounded_envs.benchmark.summarize' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_registry_reference_scores_by_default_and_why_an_env_has_none(tree, capsys):
+    from confounded_envs.benchmark.cli import main as cli_main
+
+    assert cli_main(["summarize", str(tree), "--no-ci", "--no-plots"]) == 0
+    md = (tree / "summary.md").read_text()
+    section = md.split("## D4RL-normalised best return per env")[1].split("\n## ")[0]
+    # The registry has no full-state SAC references yet: raw returns, with the reason.
+    assert "raw returns only" in section
+    assert re.search(rf"`{HOP}`: registry.yaml has no (random and )?sac reference", section)
+    capsys.readouterr()
+
+
+def test_given_reference_scores_win_and_the_caption_names_them(tree, tmp_path_factory):
+    from confounded_envs.benchmark.cli import main as cli_main
+
+    ref = tmp_path_factory.mktemp("ref") / "ref.json"
+    ref.write_text(json.dumps({"Hopper-v5": {"min": 0, "max": 1000}}))
+    assert (
+        cli_main(["summarize", str(tree), "--no-ci", "--no-plots", "--ref-scores", str(ref)]) == 0
+    )
+    md = (tree / "summary.md").read_text()
+    section = md.split("## D4RL-normalised best return per env")[1].split("\n## ")[0]
+    assert f"with min and max from --ref-scores {ref}." in section
+    assert f"`{WALK}`: {WALK} is not in --ref-scores {ref}" in section  # raw returns there
+    assert "| 25.0" in section  # Hopper's causal: 100 * 250 / 1000

@@ -130,6 +130,9 @@ def test_readme_table_lists_every_registered_id_with_its_description():
             methods = sorted(m for e, m in package_registry().checkpoints if e == env_id)
             listed = row.rstrip(" |").rsplit("|", 1)[1].strip()
             assert listed == (", ".join(methods) if methods else "none (no D4RL data offline)")
+            refs = task.ref_scores  # the reference returns, as the registry has them
+            sac = f"{refs['sac'].score:.0f}" if "sac" in refs else "not yet"
+            assert f"| {refs['random'].score:.1f} / {sac} |" in row
 
 
 def test_the_id_grammar_lives_in_ids_and_its_old_home_warns():

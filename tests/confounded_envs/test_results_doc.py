@@ -27,6 +27,7 @@ def test_results_tables_are_summarize_of_the_committed_eval_logs(tmp_path):
         ci=False,
         max_steps=max_steps,
         ref_scores=load_ref_scores(RESULTS.parent / "ref_scores.json"),
+        ref_source="--ref-scores docs/results/ref_scores.json",  # as the CLI names it
     )
     fresh = summarize(RESULTS / "runs", tmp_path, opts, plots=False)
     assert _scores_part(fresh.markdown) == _scores_part(committed), (
