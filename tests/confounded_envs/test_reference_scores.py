@@ -70,3 +70,18 @@ def test_bad_reference_scores_name_the_entry(tmp_path, block, match):
     text = text.replace("  HalfCheetah-v5:\n", block + "  HalfCheetah-v5:\n", 1)
     with pytest.raises(RegistryError, match=r"tasks\.Hopper-v5\.ref_scores.*" + match):
         load_registry(_write(tmp_path, text))
+
+
+def test_sac_reference_is_the_mean_final_window_of_the_finished_full_runs(tmp_path):
+    from confounded_envs.benchmark.results import ResultWriter
+
+    for seed, level in enumerate((100.0, 300.0)):
+        w = ResultWriter(tmp_path, "Hopper-v5", "full", seed)
+        for i in range(1, 11):  # 10 evaluations: the final window is the last one
+            w.write_eval(i * 100, [level if i == 10 else 0.0])
+        w.mark_done(1000)
+    unfinished = ResultWriter(tmp_path, "Hopper-v5", "full", 2)
+    unfinished.write_eval(100, [5000.0])
+    assert refs_script.sac_return(tmp_path, "Hopper-v5", 1000) == (200.0, 2)
+    with pytest.raises(SystemExit, match="no finished full-state run of Walker2d-v5"):
+        refs_script.sac_return(tmp_path, "Walker2d-v5", 1000)
