@@ -88,7 +88,7 @@ tasks:
       "1": horizontal arm joint angle (ARRy)
     ref_scores:
       random:
-        score: -45.5593
+        score: -56.4325
         budget: 100 episodes
         command: "python benchmarks/reference_scores.py random --tasks AdroitHandDoor-v1 --episodes 100"
         date: "2026-12-18"
@@ -102,7 +102,7 @@ tasks:
       "36": x-distance from the ball to the target
     ref_scores:
       random:
-        score: 10.7898
+        score: -6.2788
         budget: 100 episodes
         command: "python benchmarks/reference_scores.py random --tasks AdroitHandRelocate-v1 --episodes 100"
         date: "2026-12-18"

@@ -19,15 +19,14 @@ replaced, its comments and everything else are kept.
 from __future__ import annotations
 
 import argparse
-import importlib
 import re
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
+from confounded_envs.registration import make_base
 from confounded_envs.registry import PACKAGE_DIR, REF_POLICIES, package_registry
 
 REGISTRY = PACKAGE_DIR / "registry.yaml"
@@ -36,10 +35,7 @@ PROG = "python benchmarks/reference_scores.py"
 
 def random_return(base_id: str, episodes: int) -> float:
     """Mean true return of a uniform random policy over ``episodes`` seeded episodes."""
-    task = package_registry().task(base_id)
-    if task is not None and task.requires:
-        importlib.import_module(task.requires)  # registers the Adroit IDs
-    env = gym.make(base_id)
+    env = make_base(base_id)  # as the full arm sees it (Adroit: D4RL's reward)
     env.action_space.seed(0)
     total = []
     for i in range(episodes):

@@ -42,6 +42,7 @@ from confounded_envs.registry import (
     package_registry,
 )
 from confounded_envs.wrappers import MaskObservation, PotentialShapedReward
+from confounded_envs.wrappers.adroit_reward import fix_adroit_reward
 from confounded_envs.wrappers.mask_observation import box_1d
 from confounded_envs.wrappers.shaping import check_pbrs_args
 from confounded_envs.wrappers.vector import VectorPotentialShapedReward
@@ -209,7 +210,18 @@ def _masked_env(base_id: str, mask: Iterable[int], base_kwargs: dict[str, Any]) 
     creator, kwargs = _base_creator(base_id, task.requires if task else None)
     # The outer gym.make adds TimeLimit/OrderEnforcing/checker around this factory,
     # so the base env is built bare here: one of each wrapper, not two.
-    return MaskObservation(creator(**{**kwargs, **base_kwargs}), mask=mask)
+    base = fix_adroit_reward(creator(**{**kwargs, **base_kwargs}), base_id)
+    return MaskObservation(base, mask=mask)
+
+
+def make_base(base_id: str, **kwargs: Any) -> gym.Env:
+    """``gym.make`` of a registry's base task as the confounded IDs see it: its package
+    imported (Adroit), and the Adroit v1 reward as D4RL has it (see
+    :mod:`confounded_envs.wrappers.adroit_reward`). The ``full`` arm and the reference
+    scores use it, so the full-state and confounded runs are scored alike."""
+    task = _task(base_id)
+    _base_creator(base_id, task.requires if task else None)  # registers the package's IDs
+    return fix_adroit_reward(gym.make(base_id, **kwargs), base_id)
 
 
 def _shape(

@@ -12,7 +12,6 @@ for the paper's Recurrent SAC, which SB3 does not have).
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import gymnasium as gym
@@ -29,7 +28,7 @@ from confounded_envs.benchmark.config import (
 )
 from confounded_envs.errors import UserError
 from confounded_envs.ids import parse_confounded_id
-from confounded_envs.registry import package_registry
+from confounded_envs.registration import make_base
 from confounded_envs.wrappers import PotentialShapedReward
 from confounded_envs.wrappers.mask_observation import env_name
 
@@ -81,10 +80,7 @@ class Float32Observation(gym.ObservationWrapper):
 
 
 def _make_base(base_id: str, **kwargs: Any) -> gym.Env:
-    task = package_registry().task(base_id)
-    if task is not None and task.requires:
-        gym.register_envs(importlib.import_module(task.requires))
-    return gym.make(base_id, **kwargs)
+    return make_base(base_id, **kwargs)
 
 
 def make_env(
