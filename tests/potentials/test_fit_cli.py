@@ -137,3 +137,13 @@ def test_missing_dataset_is_a_clear_error(minari_tmp, tmp_path, capsys):
     assert main(_cmd("trex", ["confounded/hopper/nothing-v0"], tmp_path)) == 2
     err = capsys.readouterr().err
     assert "confounded/hopper/nothing-v0" in err and "python -m potentials.collect" in err
+
+
+def test_the_fit_methods_are_the_registrys_fitted_shapings():
+    """One owner: potentials.fit fits exactly confounded_envs' FITTED_METHODS (a control
+    such as 'constant' is a shaping method that is never fitted)."""
+    from confounded_envs.registry import FITTED_METHODS, SHAPING_METHODS
+    from potentials.fit import METHOD_SPECS
+
+    assert tuple(METHOD_SPECS) == FITTED_METHODS
+    assert set(SHAPING_METHODS) - set(METHOD_SPECS) == {"constant"}
