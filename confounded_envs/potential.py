@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol, cast
+from typing import Protocol, Union, cast
 
 import numpy as np
 
@@ -19,7 +19,14 @@ from confounded_envs import _kernels
 from confounded_envs.checkpoints import Checkpoint, CheckpointError, CheckpointMetadata
 from confounded_envs.errors import UserError
 
-__all__ = ["Potential", "MLPPotential", "FunctionPotential", "ConstantPotential", "as_potential"]
+__all__ = [
+    "Potential",
+    "PotentialLike",
+    "MLPPotential",
+    "FunctionPotential",
+    "ConstantPotential",
+    "as_potential",
+]
 
 
 class Potential(Protocol):
@@ -271,7 +278,11 @@ class MLPPotential:
         return q.reshape(len(obs), k).mean(axis=1).astype(np.float64)
 
 
-def as_potential(obj: Potential | Callable[[np.ndarray], float] | Checkpoint) -> Potential:
+PotentialLike = Union["Potential", Callable[[np.ndarray], float], "Checkpoint"]
+"""What the shaping wrappers accept as a potential (see :func:`as_potential`)."""
+
+
+def as_potential(obj: PotentialLike) -> Potential:
     """Turn a checkpoint, a batched potential or a scalar callable into a :class:`Potential`."""
     if isinstance(obj, Checkpoint):
         return MLPPotential(obj)

@@ -7,6 +7,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.core import ActType
 from gymnasium.spaces import Box
 
 from confounded_envs.errors import UserError
@@ -44,7 +45,9 @@ def masked_box(space: Box, mask: Mask) -> Box:
     return Box(low=space.low[mask.visible], high=space.high[mask.visible], dtype=space.dtype)
 
 
-class MaskObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+class MaskObservation(
+    gym.ObservationWrapper[np.ndarray, ActType, np.ndarray], gym.utils.RecordConstructorArgs
+):
     """Drop the masked dims from the observation; report them in ``info["hidden_obs"]``.
 
     The hidden dims are the confounders: the offline behaviour policy saw them,
@@ -61,7 +64,7 @@ class MaskObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         (1,)
     """
 
-    def __init__(self, env: gym.Env, mask: Iterable[int]):
+    def __init__(self, env: gym.Env[np.ndarray, ActType], mask: Iterable[int]):
         gym.utils.RecordConstructorArgs.__init__(self, mask=list(mask))
         gym.ObservationWrapper.__init__(self, env)
         base = box_1d(env.observation_space, env_name(env))
@@ -86,7 +89,8 @@ class MaskObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         return obs[self._visible], reward, terminated, truncated, info
 
 
-def env_name(env: gym.Env) -> str:
-    """The env's ID when it has a spec, else its class name (for messages)."""
+def env_name(env: gym.Env | gym.vector.VectorEnv) -> str:
+    """The env's ID when it has a spec, else its class name (for messages); single and
+    vector envs alike (the one owner of this rule)."""
     spec = env.spec
     return spec.id if spec is not None else type(env.unwrapped).__name__

@@ -7,9 +7,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.core import ActType
 
 from confounded_envs.errors import UserError
-from confounded_envs.potential import Potential, as_potential
+from confounded_envs.potential import Potential, PotentialLike, as_potential
 from confounded_envs.wrappers.mask_observation import env_name
 
 __all__ = ["PotentialShapedReward", "NonFinitePotentialError", "check_pbrs_args"]
@@ -52,7 +53,9 @@ def non_finite_error(env_id: str, step: int, obs: np.ndarray, phi: float) -> Use
     )
 
 
-class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class PotentialShapedReward(
+    gym.Wrapper[np.ndarray, ActType, np.ndarray, ActType], gym.utils.RecordConstructorArgs
+):
     """Add ``beta * (gamma * phi(s') - phi(s))`` to the reward (Ng et al., 1999).
 
     ``phi`` sees the observation this wrapper receives (for confounded envs,
@@ -91,8 +94,8 @@ class PotentialShapedReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def __init__(
         self,
-        env: gym.Env,
-        potential: Any,
+        env: gym.Env[np.ndarray, ActType],
+        potential: PotentialLike,
         beta: float = 1.0,
         gamma: float = 1.0,
         env_id: str | None = None,

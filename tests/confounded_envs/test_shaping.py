@@ -353,3 +353,25 @@ def test_a_packaged_potential_refuses_what_is_not_a_batch_in_one_line(shape):
         potential(np.zeros(shape))
     row = np.linspace(-1, 1, 10)
     assert potential(row[None])[0] == pytest.approx(potential.row(row), rel=1e-5)
+
+
+def test_vector_wrapper_records_its_args_and_its_spec_round_trips():
+    """As Gymnasium's vector wrappers: the constructor's scalars are recorded, and
+    make_vec of the env's spec rebuilds an env that gives the same rewards."""
+    import numpy as np
+
+    from confounded_envs.wrappers.vector import VectorPotentialShapedReward
+
+    envs = gym.make_vec("ConfoundedHopper-v5-mask2", 2, vectorization_mode="vector_entry_point",
+                        shaping="constant")  # fmt: skip
+    assert isinstance(envs, VectorPotentialShapedReward)
+    assert isinstance(envs, gym.utils.RecordConstructorArgs)
+    assert envs._saved_kwargs == {"beta": 0.1, "gamma": 1.0, "env_id": "ConfoundedHopper-v5-mask2"}
+    again = gym.make_vec(envs.spec, 2)
+
+    def rewards(e):
+        e.reset(seed=0)
+        e.action_space.seed(0)
+        return np.array([e.step(e.action_space.sample())[1] for _ in range(5)])
+
+    np.testing.assert_array_equal(rewards(envs), rewards(again))

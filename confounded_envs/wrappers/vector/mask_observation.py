@@ -10,7 +10,7 @@ from gymnasium.spaces import Box
 from gymnasium.vector import VectorEnv, VectorObservationWrapper
 
 from confounded_envs.masks import Mask
-from confounded_envs.wrappers.mask_observation import box_1d, masked_box
+from confounded_envs.wrappers.mask_observation import box_1d, env_name, masked_box
 
 __all__ = ["VectorMaskObservation"]
 
@@ -63,5 +63,4 @@ class VectorMaskObservation(VectorObservationWrapper):
 
 
 def _name(env: VectorEnv) -> str:
-    spec = env.spec
-    return f"vector env {spec.id}" if spec is not None else f"vector env {type(env).__name__}"
+    return f"vector env {env_name(env)}"

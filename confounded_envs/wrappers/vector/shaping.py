@@ -4,16 +4,18 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
-from confounded_envs.potential import Potential, as_potential
+from confounded_envs.potential import Potential, PotentialLike, as_potential
+from confounded_envs.wrappers.mask_observation import env_name
 from confounded_envs.wrappers.shaping import check_pbrs_args, non_finite_error
 
 __all__ = ["VectorPotentialShapedReward"]
 
 
-class VectorPotentialShapedReward(VectorWrapper):
+class VectorPotentialShapedReward(VectorWrapper, gym.utils.RecordConstructorArgs):
     """Batched twin of :class:`~confounded_envs.wrappers.PotentialShapedReward`.
 
     Gives the same rewards as wrapping each sub-env, for every autoreset mode:
@@ -45,16 +47,17 @@ class VectorPotentialShapedReward(VectorWrapper):
     def __init__(
         self,
         env: VectorEnv,
-        potential: Any,
+        potential: PotentialLike,
         beta: float = 1.0,
         gamma: float = 1.0,
         env_id: str | None = None,
     ):
-        super().__init__(env)
+        # As the single-env twin: the scalars are recorded (the potential is not a spec kwarg).
+        gym.utils.RecordConstructorArgs.__init__(self, beta=beta, gamma=gamma, env_id=env_id)
+        VectorWrapper.__init__(self, env)
         self.potential: Potential = as_potential(potential)
         self.beta, self.gamma = check_pbrs_args(beta, gamma)
-        spec = env.spec
-        self.env_id = env_id or (spec.id if spec is not None else type(env).__name__)
+        self.env_id = env_id or env_name(env)
         self._t = np.zeros(self.num_envs, dtype=np.int64)  # steps since each row's reset
         self.autoreset_mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._phi = np.zeros(self.num_envs)
