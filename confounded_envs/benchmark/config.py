@@ -9,7 +9,6 @@ against it before resuming (see :func:`RunConfig.identity`).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -297,8 +296,19 @@ class RunConfig:
         return {k: v for k, v in self.to_dict().items() if k not in self.mutable_fields}
 
     def save(self, path: str | Path, extra: dict[str, Any] | None = None) -> None:
-        data = {**self.to_dict(), **(extra or {})}
-        Path(path).write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+        """Deprecated: ``config.json`` has one writer, ``ResultWriter.save_config`` (which
+        the runner calls with the applied settings and versions too)."""
+        import warnings
+
+        from confounded_envs.benchmark.results import write_json_atomic
+
+        warnings.warn(
+            "RunConfig.save is deprecated; config.json is written by "
+            "ResultWriter.save_config (RunConfig.to_dict() gives the settings)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        write_json_atomic(Path(path), {**self.to_dict(), **(extra or {})})
 
 
 def parse_list(values: str | list[str] | None) -> list[str]:

@@ -89,6 +89,11 @@ def _write_atomic(path: Path, text: str, sync: bool = False) -> None:
     os.replace(tmp, path)
 
 
+def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    """``data`` as indented, key-sorted JSON, written aside and renamed into place."""
+    _write_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
 # -- reading ---------------------------------------------------------------------------
 @dataclass
 class ResultTable:
@@ -248,7 +253,8 @@ class ResultWriter:
                     os.close(fd)
 
     def save_config(self, config: dict[str, Any]) -> None:
-        _write_atomic(self.dir / CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True) + "\n")
+        """Write ``config.json`` (the one writer of it)."""
+        write_json_atomic(self.dir / CONFIG_FILE, config)
 
     def mark_done(self, timesteps: int, **extra: Any) -> None:
         """Mark the run finished at ``timesteps`` (a rerun with that budget skips it)."""

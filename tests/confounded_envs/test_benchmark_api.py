@@ -53,8 +53,10 @@ def test_run_config_validates_and_round_trips(tmp_path):
     with pytest.raises(ValueError, match="seed"):
         RunConfig(ENV, "none", MAX_TRAIN_SEED)
     cfg = RunConfig(ENV, "causal", 3, total_steps=10, sac=SACConfig(batch_size=7))
-    cfg.save(tmp_path / "c.json")
-    back = RunConfig.from_dict(json.loads((tmp_path / "c.json").read_text()))
+    ResultWriter(tmp_path, ENV, "causal", 3).save_config(cfg.to_dict())
+    back = RunConfig.from_dict(
+        json.loads((tmp_path / ENV / "causal" / "seed3" / "config.json").read_text())
+    )
     assert back == cfg and back.sac.batch_size == 7
     # A larger budget is the same run; other settings are not.
     assert (
@@ -62,6 +64,9 @@ def test_run_config_validates_and_round_trips(tmp_path):
         == cfg.identity()
     )
     assert RunConfig(ENV, "causal", 3, eval_every=7).identity() != cfg.identity()
+    with pytest.warns(DeprecationWarning, match="ResultWriter.save_config"):
+        cfg.save(tmp_path / "old.json")  # the old name still works for one release
+    assert RunConfig.from_dict(json.loads((tmp_path / "old.json").read_text())) == cfg
 
 
 def test_parse_helpers():
