@@ -150,7 +150,11 @@ def test_snapshot_fsyncs_the_rows_before_it(tmp_path, monkeypatch):
     monkeypatch.setattr(w, "sync", lambda real=w.sync: (order.append("sync"), real()))
     monkeypatch.setattr(runner, "save_snapshot", lambda *a: order.append("snapshot"))
     cfg = RunConfig(env_id=ENV, method="none", seed=0, out=str(tmp_path))
-    cb = runner.ProtocolCallback(cfg, w, eval_env=None, episodes=1)
+    from confounded_envs.benchmark.runner import JobContext
+
+    job = types.SimpleNamespace(cfg=cfg, writer=w, eval_env=None, tb=None)
+    job.sync = lambda: JobContext.sync(job)  # the real JobContext.sync: CSVs, then TensorBoard
+    cb = runner.ProtocolCallback(job, episodes=1)
     cb.model = types.SimpleNamespace(num_timesteps=200)
     cb._snapshot_due_now = True
     cb._flush()
