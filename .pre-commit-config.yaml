@@ -19,6 +19,12 @@ repos:
         language: system
         pass_filenames: false
         files: ^confounded_envs/
+      - id: mypy-potentials
+        name: mypy potentials
+        entry: mypy potentials
+        language: system
+        pass_filenames: false
+        files: ^(confounded_envs|potentials)/
       - id: doctests
         name: doctests
         entry: python -m pytest -q -p no:cacheprovider --doctest-modules confounded_envs potentials

@@ -20,7 +20,7 @@ import math
 import os
 from dataclasses import MISSING, asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -31,6 +31,7 @@ __all__ = [
     "CheckpointError",
     "CheckpointMetadata",
     "Checkpoint",
+    "RewardNormalisation",
     "checkpoint_paths",
     "save_checkpoint",
     "write_metadata",
@@ -44,6 +45,18 @@ FORMAT = "confounded-envs-potential/1"
 
 class CheckpointError(UserError):
     """A checkpoint is missing, corrupted, or does not fit the environment."""
+
+
+class _RewardMoments(TypedDict):
+    mean: float
+    std: float
+
+
+class RewardNormalisation(_RewardMoments, total=False):
+    """``(r - mean) / std``, the rewards' normalisation of the fit; ``kind`` names it
+    (``"standardise"``, what ``potentials`` writes)."""
+
+    kind: str
 
 
 @dataclass
@@ -73,7 +86,7 @@ class CheckpointMetadata:
     network: dict[str, Any]
     obs_mean: list[float]
     obs_std: list[float]
-    reward_normalisation: dict[str, float]
+    reward_normalisation: RewardNormalisation
     gamma: float
     datasets: list[str] = field(default_factory=list)
     hyperparameters: dict[str, Any] = field(default_factory=dict)

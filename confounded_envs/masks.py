@@ -97,7 +97,7 @@ class Mask:
     def split(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return (visible, hidden) parts along the last axis of ``obs``."""
         if obs.shape[-1] != self.obs_dim:
-            raise ValueError(
+            raise UserError(
                 f"observation has {obs.shape[-1]} dims but this mask is for {self.obs_dim}-dim "
                 "observations of the base task; check that the data and the env use the same task."
             )

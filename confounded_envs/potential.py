@@ -19,7 +19,18 @@ from confounded_envs import _kernels
 from confounded_envs.checkpoints import Checkpoint, CheckpointError, CheckpointMetadata
 from confounded_envs.errors import UserError
 
-__all__ = ["Potential", "MLPPotential", "FunctionPotential", "ConstantPotential", "as_potential"]
+__all__ = [
+    "Potential",
+    "MLPPotential",
+    "FunctionPotential",
+    "ConstantPotential",
+    "NotAPotentialError",
+    "as_potential",
+]
+
+
+class NotAPotentialError(UserError, TypeError):
+    """An object that is no potential was given as one (a TypeError too, as it was)."""
 
 
 class Potential(Protocol):
@@ -76,7 +87,7 @@ def _layers(tensors: dict[str, np.ndarray], prefix: str) -> list[tuple[np.ndarra
         layers.append((tensors[f"{prefix}.{i}.weight"], tensors[f"{prefix}.{i}.bias"]))
         i += 1
     if not layers:
-        raise ValueError(f"checkpoint has no tensors named '{prefix}.0.weight'")
+        raise CheckpointError(f"checkpoint has no tensors named '{prefix}.0.weight'")
     return layers
 
 
@@ -91,12 +102,14 @@ class _StackedHeads:
     def __init__(self, heads, shift: np.ndarray, scale: np.ndarray, reduce: str):
         shapes = {tuple(w.shape for w, _ in h) for h in heads}
         if len(shapes) != 1:
-            raise ValueError(f"potential heads must share one architecture, got {sorted(shapes)}")
+            raise CheckpointError(
+                f"potential heads must share one architecture, got {sorted(shapes)}"
+            )
         depth, hdim = len(heads[0]), heads[0][0][0].shape[0]
         if depth < 2 or heads[0][-1][0].shape[0] != 1:
-            raise ValueError("each head must be an MLP with >= 1 hidden layer and one output")
+            raise CheckpointError("each head must be an MLP with >= 1 hidden layer and one output")
         if reduce not in ("min", "mean"):
-            raise ValueError(f"unknown reduce {reduce!r} in the checkpoint's network spec")
+            raise CheckpointError(f"unknown reduce {reduce!r} in the checkpoint's network spec")
         w1 = np.concatenate([h[0][0].T for h in heads], axis=1).astype(np.float64)
         b1 = np.concatenate([h[0][1] for h in heads]).astype(np.float64)
         self.b1 = (b1 - (shift * scale) @ w1).astype(np.float32)
@@ -279,4 +292,7 @@ def as_potential(obj: Potential | Callable[[np.ndarray], float] | Checkpoint) ->
         return cast(Potential, obj)
     if callable(obj):
         return FunctionPotential(cast(Callable[[np.ndarray], float], obj))
-    raise TypeError(f"cannot use {type(obj).__name__} as a potential")
+    raise NotAPotentialError(
+        f"cannot use {type(obj).__name__} as a potential; pass a Checkpoint, a batched "
+        "potential (obs (B, d) -> (B,)) or a callable obs -> float."
+    )

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
+from confounded_envs.errors import UserError
 from confounded_envs.ids import parse_confounded_id
 
 __all__ = ["random_mlp", "write_random_checkpoint"]
@@ -55,7 +56,7 @@ def write_random_checkpoint(
         network.update(actor="actor", action_noise="action_noise")
     parsed = parse_confounded_id(env_id)
     if parsed is None:
-        raise ValueError(f"{env_id!r} is not a confounded ID such as 'ConfoundedHopper-v5-mask2'.")
+        raise UserError(f"{env_id!r} is not a confounded ID such as 'ConfoundedHopper-v5-mask2'.")
     base_id, mask = parsed[0], list(parsed[1])
     meta = CheckpointMetadata(
         method=method,

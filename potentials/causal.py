@@ -27,6 +27,7 @@ have none, and ``python -m potentials.checkpoint_report`` says "not recorded").
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -307,6 +308,33 @@ def _target(target_v, prep_p, s_alt, s_next, y, done, b, vmin, vmax, cfg: Causal
     return target.clamp(vmin, vmax)
 
 
+_Batch = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor, torch.Tensor]]
+
+
+def _batch_inputs(
+    t: dict[str, torch.Tensor],
+    prep: Prepared | None,
+    cfg: CausalConfig,
+    trainer: Trainer,
+    models: tuple[TanhGaussian, TanhGaussian] | None,
+) -> _Batch:
+    """``idx -> (p, s_alt, s_next)`` of a minibatch: rows of ``prep``, or (``prep`` None)
+    fresh draws from ``models`` through the trainer's generator."""
+    if prep is not None:
+        return lambda idx: (prep.p[idx], prep.s_alt[idx], prep.s_next[idx])
+    if models is None:  # a caller's bug: fit_causal passes both
+        raise TypeError("fit_value needs prep or models (fresh alternatives draw from them).")
+    policy, model = models
+    s_boot = bootstrap_states(model, t)
+
+    def fresh(idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        # Fresh draws from the trainer's generator: resumable like everything else.
+        p, s_alt = alternatives(policy, model, t["s"][idx], t["x"][idx], cfg, trainer.generator)
+        return p, s_alt, s_boot[idx]
+
+    return fresh
+
+
 def fit_value(
     t: dict[str, torch.Tensor],
     prep: Prepared | None,
@@ -332,17 +360,12 @@ def fit_value(
     done = t["terminated"].float()
     n = len(t["y"])
     n_batches = (n + cfg.batch_size - 1) // cfg.batch_size
-    s_boot = bootstrap_states(models[1], t) if prep is None else None
+    targets_of = _batch_inputs(t, prep, cfg, trainer, models)
 
     def epoch(ep: int) -> dict[str, float]:
         tot, v_mean = 0.0, 0.0
         for i, idx in enumerate(minibatches(n, cfg.batch_size, trainer.generator)):
-            if prep is None:
-                # Fresh draws from the trainer's generator: resumable like everything else.
-                p, s_alt = alternatives(*models, t["s"][idx], t["x"][idx], cfg, trainer.generator)
-                s_next = s_boot[idx]
-            else:
-                p, s_alt, s_next = prep.p[idx], prep.s_alt[idx], prep.s_next[idx]
+            p, s_alt, s_next = targets_of(idx)
             with torch.no_grad():
                 y_t = _target(
                     v_target, p, s_alt, s_next, t["y"][idx], done[idx], b, vmin, vmax, cfg

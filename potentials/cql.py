@@ -174,7 +174,7 @@ class _Learner:
         # Autotuned alpha starts at 1 (CleanRL's log_alpha = 0); a fixed one is cfg.alpha.
         self.temp = _Temperature(1.0 if cfg.autotune else cfg.alpha)
         self.temp.requires_grad_(cfg.autotune)
-        self.opts = {
+        self.opts: dict[str, torch.optim.Optimizer] = {
             "q": torch.optim.Adam(self.q.parameters(), lr=cfg.critic_lr),
             "actor": torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr),
         }
@@ -229,6 +229,15 @@ class _Learner:
         return loss.detach(), lp.detach()
 
 
+def _mean(xs: list[torch.Tensor]) -> float:
+    """The mean of the 0-d tensors ``xs``, summed left to right from 0 as ``sum`` does
+    (``sum``'s type is ``Tensor | Literal[0]``; this one's is a Tensor)."""
+    total = 0 + xs[0]
+    for x in xs[1:]:
+        total = total + x
+    return (total / len(xs)).item()
+
+
 def fit_cql(
     arrays: OfflineArrays, cfg: CQLConfig, run_dir: str | Path, progress: bool = True
 ) -> FitOutput:
@@ -256,7 +265,7 @@ def fit_cql(
                     trainer.generator,
                 )
             )
-        return {k: (sum(r[k] for r in rows) / len(rows)).item() for k in rows[0]}
+        return {k: _mean([r[k] for r in rows]) for k in rows[0]}
 
     phase = Phase("cql", cfg.epochs, learner.modules(), learner.opts, epoch)
     history = trainer.run(phase)

@@ -51,6 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
+from confounded_envs.errors import UserError, run_cli
 from confounded_envs.registration import register_confounded
 from confounded_envs.registry import package_registry
 from potentials.transitions import Transitions, load_transitions
@@ -248,10 +249,13 @@ def _labels(base_id: str) -> dict[int, str]:
 def _load(data: Transitions | Sequence[str], base_id: str | None) -> Transitions:
     if isinstance(data, Transitions):
         if base_id is not None and base_id != data.base_id:
-            raise ValueError(f"transitions are for {data.base_id}, not {base_id}.")
+            raise UserError(
+                f"transitions are for {data.base_id}, not {base_id}; pass base_id="
+                f"{data.base_id!r} or leave it out."
+            )
         return data
     if base_id is None:
-        raise ValueError("base_id (e.g. 'Hopper-v5') is needed to load dataset IDs.")
+        raise UserError("base_id (e.g. 'Hopper-v5') is needed to load dataset IDs.")
     # Any single-dim mask works: full_observations() puts the two parts back together.
     return load_transitions(list(data), register_confounded(base_id, [0]))
 
@@ -286,11 +290,11 @@ def diagnose(
     obs_dim = sample.obs.shape[1]
     dims = list(range(obs_dim)) if dims is None else [int(d) for d in dims]
     if bad := [d for d in dims if not 0 <= d < obs_dim]:
-        raise ValueError(f"dims {bad} outside 0..{obs_dim - 1} ({tr.base_id} has {obs_dim}).")
-    if bad := [t for t in tests if t not in TESTS]:
-        raise ValueError(f"unknown tests {bad}; choose from {', '.join(TESTS)}.")
+        raise UserError(f"dims {bad} outside 0..{obs_dim - 1} ({tr.base_id} has {obs_dim}).")
+    if unknown := [t for t in tests if t not in TESTS]:
+        raise UserError(f"unknown tests {unknown}; choose from {', '.join(TESTS)}.")
     if repeats < 1:
-        raise ValueError(f"repeats must be at least 1, got {repeats}.")
+        raise UserError(f"repeats must be at least 1, got {repeats}.")
     labels = {**_labels(tr.base_id), NOISE_DIM: "noise control"}
     rows = []
     for dim in _progress([*dims, NOISE_DIM], progress):
@@ -326,7 +330,8 @@ def format_table(rows: Sequence[DiagnosticRow]) -> str:
     table = _by_dim(rows)
     tests = [t for t in TESTS if any(t in v for v in table.values())]
     noise = table.get(NOISE_DIM, {}).get("return")
-    ratio = "return" in tests and noise is not None and noise.statistic > 0
+    scale = noise.statistic if "return" in tests and noise is not None else 0.0
+    ratio = scale > 0
     head = ["dim", "name"] + [f"{t} {c}" for t in tests for c in ("stat", "p", "z")]
     head += ["return x noise"] if ratio else []
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -341,7 +346,8 @@ def format_table(rows: Sequence[DiagnosticRow]) -> str:
                 else ["", "", ""]
             )
         if ratio:
-            cells.append(f"{by_test['return'].statistic / noise.statistic:.1f}")
+            ret = by_test.get("return")  # a dim may lack it when rows were filtered
+            cells.append(f"{ret.statistic / scale:.1f}" if ret else "")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -425,9 +431,17 @@ def _default_out(task: str) -> Path:
     return Path("docs/diagnostics") / name
 
 
+PROG = "python -m potentials.diagnose"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI: a user mistake is one ``error:`` line and exit 2, a bug a traceback."""
+    return run_cli(lambda: _main(argv), PROG, resumable=False)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m potentials.diagnose",
+        prog=PROG,
         description="RCIT confounding diagnostics for each observation dim of a task.",
     )
     p.add_argument("--task", required=True, help="base task, e.g. Hopper-v5")
@@ -472,8 +486,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "seed": args.seed,
         "gamma": args.gamma,
         "repeats": args.repeats,
-        "command": "python -m potentials.diagnose "
-        + shlex.join(sys.argv[1:] if argv is None else list(argv)),
+        "command": f"{PROG} " + shlex.join(sys.argv[1:] if argv is None else list(argv)),
     }
     paths = write_outputs(rows, args.out or _default_out(args.task), meta)
     print(format_table(rows))

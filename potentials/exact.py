@@ -39,6 +39,8 @@ from typing import Literal
 
 import numpy as np
 
+from confounded_envs.errors import UserError
+
 Outer = Literal["max", "behaviour"]
 
 
@@ -61,14 +63,38 @@ class FiniteCMDP:
     b: float = 1.0
 
     def __post_init__(self) -> None:
+        """Refuse arrays of the wrong shapes, non-distributions and rewards outside [0, b]."""
+        for name, axes in (("p_u", "(S, U)"), ("reward", "(S, X, U)")):
+            if np.ndim(getattr(self, name)) != axes.count(",") + 1:
+                raise UserError(
+                    f"FiniteCMDP: {name} must be an array of axes {axes}, got shape "
+                    f"{np.shape(getattr(self, name))}; reshape it to {axes}."
+                )
         s, u = self.p_u.shape
         x = self.reward.shape[1]
-        assert self.beta.shape == (s, u, x), self.beta.shape
-        assert self.tau.shape == (s, x, u, s), self.tau.shape
-        assert self.reward.shape == (s, x, u), self.reward.shape
+        want = {
+            "beta": ((s, u, x), "(s, u, x)"),
+            "tau": ((s, x, u, s), "(s, x, u, s')"),
+            "reward": ((s, x, u), "(s, x, u)"),
+        }
+        for name, (shape, axes) in want.items():
+            if np.shape(getattr(self, name)) != shape:
+                raise UserError(
+                    f"FiniteCMDP: {name} has shape {np.shape(getattr(self, name))}, but p_u "
+                    f"{self.p_u.shape} and reward {self.reward.shape} make it {shape}; give it "
+                    f"the axes {axes}."
+                )
         for name, dist in (("p_u", self.p_u), ("beta", self.beta), ("tau", self.tau)):
-            assert np.all(dist >= 0) and np.allclose(dist.sum(-1), 1.0), name
-        assert np.all(self.reward >= 0) and np.all(self.reward <= self.b)
+            if not (np.all(dist >= 0) and np.allclose(dist.sum(-1), 1.0)):
+                raise UserError(
+                    f"FiniteCMDP: {name} must be >= 0 and sum to 1 over its last axis; "
+                    f"normalise it ({name} / {name}.sum(-1, keepdims=True))."
+                )
+        if not (np.all(self.reward >= 0) and np.all(self.reward <= self.b)):
+            raise UserError(
+                f"FiniteCMDP: reward must lie in [0, b] = [0, {self.b}], got "
+                f"[{np.min(self.reward)}, {np.max(self.reward)}]; rescale it or raise b."
+            )
 
     @property
     def n_states(self) -> int:
@@ -333,7 +359,7 @@ def causal_backup(
     if outer == "behaviour":
         leftover = 1.0 - model.p_x.sum(axis=1)
         return (model.p_x * per_action).sum(axis=1) + leftover * road_not_taken
-    raise ValueError(f"outer must be 'max' or 'behaviour', got {outer!r}")
+    raise UserError(f"outer must be 'max' or 'behaviour', got {outer!r}")
 
 
 def causal_bound(

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import importlib
 import inspect
 import json
@@ -25,7 +26,7 @@ import sys
 import textwrap
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -39,7 +40,10 @@ from confounded_envs.argparsing import (
 from confounded_envs.errors import UserError, run_cli
 from confounded_envs.registry import CONSTANT, CONSTANT_SOURCE
 from potentials.diskfull import disk_full_is_user_error
-from potentials.hyperparams import argtype, check_config
+from potentials.hyperparams import FitConfig, argtype, check_config
+
+if TYPE_CHECKING:
+    from potentials.training import FitOutput
 
 __all__ = ["METHOD_SPECS", "build_parser", "fit", "evaluate_checkpoint", "main"]
 
@@ -58,7 +62,7 @@ DESCRIPTION = (
 )
 
 
-def method(name: str) -> tuple[type, Callable]:
+def method(name: str) -> tuple[type[FitConfig], Callable[..., FitOutput]]:
     if name not in METHOD_SPECS:
         raise UserError(f"unknown method {name!r}; choose one of {list(METHOD_SPECS)}")
     mod, cfg, fn = METHOD_SPECS[name]
@@ -68,12 +72,15 @@ def method(name: str) -> tuple[type, Callable]:
 
 def field_docs(cls: type) -> dict[str, str]:
     """Attribute docstrings of a dataclass (the string literal under each field)."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body
+    node = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0]
+    if not isinstance(node, ast.ClassDef):  # a caller's bug: inspect found no class
+        raise TypeError(f"field_docs needs a class, got {cls!r}")
+    body = node.body
     docs = {}
     for a, b in zip(body, body[1:], strict=False):
         if (
             isinstance(a, ast.AnnAssign)
+            and isinstance(a.target, ast.Name)
             and isinstance(b, ast.Expr)
             and isinstance(b.value, ast.Constant)
             and isinstance(b.value.value, str)
@@ -87,7 +94,7 @@ def _help(doc: str) -> str:
     return doc.replace("``", "").replace("%", "%%")
 
 
-def _add_config_flags(p: argparse.ArgumentParser, cls: type) -> None:
+def _add_config_flags(p: argparse.ArgumentParser, cls: type[FitConfig]) -> None:
     g = p.add_argument_group(f"{cls.__name__} (the method's hyperparameters)")
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
@@ -209,22 +216,34 @@ def fit(
     run_dir = checkpoint_stem(out, env_id, method_name).with_suffix(".run")
     result = fit_fn(arrays, cfg, run_dir, progress=progress)
     gamma = getattr(cfg, "gamma", 0.99)
-    kw = dict(
-        method=method_name, tr=tr, fit=result, norm=norm, scale=scale, config=cfg, gamma=gamma
+    write = functools.partial(
+        write_checkpoint,
+        out,
+        method=method_name,
+        tr=tr,
+        fit=result,
+        norm=norm,
+        scale=scale,
+        config=cfg,
+        gamma=gamma,
     )
-    weights = write_checkpoint(out, **kw)
+    weights = write()
     metrics = evaluate_checkpoint(weights, tr, scale, gamma)
     with disk_full_is_user_error(run_dir / "evaluation.json"):
         (run_dir / "evaluation.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    extra = {}
+    phi_mean: float | None = None
+    phi_mean_data: str | None = None
     if method_name == CONSTANT_SOURCE:
         from confounded_envs.checkpoints import load_checkpoint
         from potentials.phi_mean import phi_mean_of
 
         phi_mean, phi_mean_data = phi_mean_of(load_checkpoint(weights), tr)
-        extra = {"phi_mean": phi_mean, "phi_mean_data": phi_mean_data}
     # Second write: the same weights with the evaluation (and phi_mean) in the metadata.
-    write_checkpoint(out, **kw, metrics={"evaluation": metrics, "command": command}, **extra)
+    write(
+        metrics={"evaluation": metrics, "command": command},
+        phi_mean=phi_mean,
+        phi_mean_data=phi_mean_data,
+    )
     return weights, metrics
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar, Protocol
 
 from confounded_envs.argparsing import (
     finite_float,
@@ -34,7 +34,7 @@ from confounded_envs.argparsing import (
 )
 from confounded_envs.errors import UserError, is_int, is_number
 
-__all__ = ["KINDS", "argtype", "check_config"]
+__all__ = ["KINDS", "FitConfig", "argtype", "check_config"]
 
 
 # kind -> (argparse type, what it means); the type also checks library values (as text).
@@ -48,6 +48,13 @@ KINDS: dict[str, tuple[Callable[[str], Any], str]] = {
     "rate": (rate, "a number in (0, 1]"),
     "fraction": (fraction, "a number in [0, 1)"),
 }
+
+
+class FitConfig(Protocol):
+    """A fit's config: a dataclass whose ``RANGES`` maps numeric fields to :data:`KINDS`."""
+
+    RANGES: ClassVar[dict[str, str]]
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
 
 def argtype(kind: str) -> Callable[[str], Any]:

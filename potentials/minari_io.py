@@ -281,7 +281,7 @@ def write_dataset(
         obs = episode_field(ep, "observations").astype(np.float64, copy=False)
         T = len(episode_field(ep, "rewards"))
         if obs.shape[0] != T + 1:
-            raise ValueError(
+            raise UserError(
                 f"episode {i} of {dataset_id}: observations has {obs.shape[0]} rows, expected "
                 f"{T + 1} (T+1 for T={T} steps: the reset observation, then one per step)."
             )
@@ -297,7 +297,7 @@ def write_dataset(
             )
         )
     if not buffers:
-        raise ValueError(f"no episodes to write for {dataset_id}.")
+        raise UserError(f"no episodes to write for {dataset_id}; pass at least one episode.")
     spec = env if isinstance(env, str) else env.spec
     path = Path(get_dataset_path(dataset_id))
     try:

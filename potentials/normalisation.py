@@ -7,8 +7,12 @@ transform the network was trained with.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from confounded_envs.checkpoints import RewardNormalisation
 
 __all__ = ["Normaliser", "RewardScale", "OfflineArrays", "normalise", "scale_actions"]
 
@@ -48,7 +52,7 @@ class RewardScale:
     def __call__(self, y: np.ndarray) -> np.ndarray:
         return ((y - self.mean) / self.std).astype(np.float32)
 
-    def as_dict(self) -> dict[str, float]:
+    def as_dict(self) -> RewardNormalisation:
         return {"mean": self.mean, "std": self.std, "kind": "standardise"}
 
 

@@ -84,7 +84,10 @@ class Transitions:
         )
         for name in fields:
             if (m := len(getattr(self, name))) != n:
-                raise ValueError(f"Transitions.{name} has {m} rows, not {n}.")
+                raise UserError(
+                    f"Transitions.{name} has {m} rows, not {n} (one per reward); give every "
+                    "field one row per transition."
+                )
 
     def __len__(self) -> int:
         return int(self.rewards.shape[0])

@@ -223,9 +223,14 @@ class ResultWriter:
         """One evaluation: its episode returns at ``timesteps`` environment steps."""
         r = np.asarray(returns, dtype=np.float64)
         if r.ndim != 1 or r.size == 0:
-            raise ValueError("returns must be a non-empty 1-D sequence of episode returns")
+            raise UserError(
+                f"returns must be a non-empty 1-D sequence of episode returns, got shape "
+                f"{r.shape}; pass one float per evaluation episode."
+            )
         if not np.isfinite(r).all():
-            raise ValueError(f"returns must be finite, got {r.tolist()}")
+            raise UserError(
+                f"returns must be finite, got {r.tolist()}; check the policy and the env."
+            )
         header = EVAL_COLUMNS + [f"return_{i}" for i in range(r.size)]
         row = [int(timesteps), float(r.mean()), float(r.std())] + [float(x) for x in r]
         self._append(self.eval_path, header, row)
@@ -291,7 +296,10 @@ class ResultWriter:
     def _append(self, path: Path, header: list[str], row: list[Any]) -> None:
         new = not path.is_file() or path.stat().st_size == 0
         if path in self._headers and self._headers[path] != header:
-            raise ValueError(f"{path} has columns {self._headers[path]}, this row needs {header}")
+            raise UserError(
+                f"{path} has columns {self._headers[path]}, this row needs {header}; "
+                "write the same number of returns at every evaluation."
+            )
         if not new and path not in self._headers:
             self._check_appendable(path, header)
         data = (_csv_line(header) if new else "") + _csv_line(row)
@@ -312,7 +320,10 @@ class ResultWriter:
             f.seek(-1, os.SEEK_END)
             ends_whole = f.read(1) == b"\n"
         if old != header:
-            raise ValueError(f"{path} has columns {old}, this row needs {header}")
+            raise UserError(
+                f"{path} has columns {old}, this row needs {header}; it was written by a "
+                "run with other settings: use another output dir, or remove it to start over."
+            )
         if not ends_whole:
             raise UserError(
                 f"{path} ends without a line end, as a row cut short does: if its last "

@@ -22,15 +22,15 @@ _FIELDS = ("actions", "rewards", "terminations", "truncations")
 def save_episodes(path: Path, eps: list[dict], want: dict[str, Any]) -> None:
     """Write ``eps`` to ``path`` (via a ``.tmp.npz`` and a rename)."""
     # np.savez appends ".npz" to a name without it: the tmp name keeps it.
+    arrays: dict[str, Any] = {
+        "lengths": np.array([len(e["rewards"]) for e in eps]),
+        "seeds": np.array([e["seed"] for e in eps]),
+        "observations": np.concatenate([e["observations"] for e in eps]),
+        **{k: np.concatenate([e[k] for e in eps]) for k in _FIELDS},
+        "want": json.dumps(want, sort_keys=True),
+    }
     with replaced_via(path, path.with_name(path.stem + ".tmp.npz")) as tmp:
-        np.savez(
-            tmp,
-            lengths=np.array([len(e["rewards"]) for e in eps]),
-            seeds=np.array([e["seed"] for e in eps]),
-            observations=np.concatenate([e["observations"] for e in eps]),
-            **{k: np.concatenate([e[k] for e in eps]) for k in _FIELDS},
-            want=json.dumps(want, sort_keys=True),
-        )
+        np.savez(tmp, **arrays)
 
 
 def load_episodes(path: Path, want: dict[str, Any]) -> list[dict] | None:

@@ -20,7 +20,8 @@ class CsvLog:
     FIELDS = ["timesteps", "episode_return", "episode_length", "mean_recent_return", "wall_s"]
 
     def __init__(self, path: Path, resume_at: int, window: int = 10):
-        self.path, self.recent = path, deque(maxlen=window)
+        self.path = path
+        self.recent: deque[float] = deque(maxlen=window)
         rows = []
         if path.is_file():  # drop rows past the checkpoint we resume from
             with path.open() as f:

@@ -8,7 +8,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["Policy", "record_episodes", "random_policy_returns", "scaled_random"]
+from confounded_envs.errors import UserError
+
+__all__ = ["Policy", "action_box", "record_episodes", "random_policy_returns", "scaled_random"]
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -29,7 +31,7 @@ def record_episodes(
     takes.
     """
     if (n_steps is None) == (n_episodes is None):
-        raise ValueError("give exactly one of n_steps and n_episodes.")
+        raise UserError("give exactly one of n_steps and n_episodes.")
     episodes: list[dict[str, Any]] = []
     total = 0
     while (n_episodes is not None and len(episodes) < n_episodes) or (
@@ -63,6 +65,18 @@ def _episode(env: gym.Env, policy: Policy, seed: int) -> dict[str, Any]:
     }
 
 
+def action_box(env: gym.Env) -> gym.spaces.Box:
+    """``env``'s action space, which the scripted random policies need to be a Box."""
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box):
+        name = env.spec.id if env.spec is not None else type(env).__name__
+        raise UserError(
+            f"{name} has action space {space}, but the scripted random policies need a "
+            "continuous (Box) action space."
+        )
+    return space
+
+
 def scaled_random(
     space: gym.spaces.Box, scales: Sequence[float], seed: int
 ) -> Callable[[int], Policy]:
@@ -82,8 +96,11 @@ def scaled_random(
 def random_policy_returns(env: gym.Env, n_episodes: int, seed: int) -> np.ndarray:
     """Returns of the uniform random policy (Minari's ``ref_min_score`` convention)."""
     rng = np.random.default_rng(seed)
-    space = env.action_space
+    space = action_box(env)
     eps = record_episodes(
-        env, lambda o: rng.uniform(space.low, space.high), n_episodes=n_episodes, seed=seed
+        env,
+        lambda o: np.asarray(rng.uniform(space.low, space.high)),
+        n_episodes=n_episodes,
+        seed=seed,
     )
     return np.array([e["rewards"].sum() for e in eps])

@@ -9,7 +9,12 @@ import gymnasium as gym
 
 from confounded_envs.errors import UserError
 from potentials.collect.levels import TINY_LEVELS, check_collectable
-from potentials.collect.record import random_policy_returns, record_episodes, scaled_random
+from potentials.collect.record import (
+    action_box,
+    random_policy_returns,
+    record_episodes,
+    scaled_random,
+)
 from potentials.collect.write import write_levels
 
 __all__ = ["collect_tiny"]
@@ -69,7 +74,7 @@ def _record_level(
     steps_per_level: int | None,
     episodes_per_level: int | None,
 ) -> list[dict[str, Any]]:
-    make = scaled_random(env.action_space, TINY_LEVELS[level], rec_seed)
+    make = scaled_random(action_box(env), TINY_LEVELS[level], rec_seed)
     eps: list[dict[str, Any]] = []
     # One policy per episode, so "tiny" alternates its scales episode by episode.
     while (episodes_per_level is not None and len(eps) < episodes_per_level) or (

@@ -41,7 +41,7 @@ def write_levels(
 ) -> list[str]:
     """Write one dataset per level; ``ref_max_score`` is the best level's mean return."""
     means = {lv: float(returns(eps).mean()) for lv, eps in recorded.items()}
-    best = max(means, key=means.get)
+    best = max(means, key=means.__getitem__)
     written = []
     for lv, eps in recorded.items():
         ds_id = dataset_id(base_id, lv)

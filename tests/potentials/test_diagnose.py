@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from confounded_envs.errors import UserError
 from confounded_envs.registration import register_confounded
 from potentials.diagnose import (
     NOISE_DIM,
@@ -127,6 +128,24 @@ def test_bad_arguments(synthetic):
         diagnose(synthetic, tests=["reward"], progress=False)
     with pytest.raises(ValueError, match="base_id"):
         diagnose(["confounded/hopper/simple-v0"], progress=False)
+    with pytest.raises(UserError, match="repeats must be at least 1"):
+        diagnose(synthetic, repeats=0, progress=False)
+    with pytest.raises(UserError, match="not Walker2d-v5; pass base_id='Hopper-v5'"):
+        diagnose(synthetic, "Walker2d-v5", progress=False)
+
+
+def test_cli_user_error_is_one_line(minari_tmp, capsys):
+    assert main(["--task", "Hopper-v5", "--dataset", "confounded/hopper/none-v0"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("python -m potentials.diagnose: error: ") and "Traceback" not in err
+
+
+def test_format_table_leaves_a_missing_return_row_blank(rows):
+    """A dim without its return row (rows filtered by the caller) gets an empty ratio cell;
+    this was a KeyError."""
+    kept = [r for r in rows.values() if (r.dim, r.test) != (INERT, "return")]
+    line = next(ln for ln in format_table(kept).splitlines() if ln.startswith(f"| {INERT} |"))
+    assert line.endswith("|  |")
 
 
 def test_format_table_has_one_line_per_dim(rows):

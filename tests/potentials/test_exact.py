@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from confounded_envs.errors import UserError
 from potentials.exact import (
     FiniteCMDP,
     behaviour_bound,
@@ -164,3 +165,35 @@ def test_estimated_bound_approaches_exact_one() -> None:
     np.testing.assert_allclose(
         behaviour_bound(exact, cmdp.b, GAMMA), causal_bound(exact, cmdp.b, GAMMA, "behaviour")[0]
     )
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (lambda c: {"p_u": c.p_u[0]}, r"p_u must be an array of axes \(S, U\), got shape \(3,\)"),
+        (lambda c: {"reward": c.reward[0]}, r"reward must be an array of axes \(S, X, U\)"),
+        (
+            lambda c: {"beta": c.beta[1:]},
+            r"beta has shape \(7, 3, 3\), .* make it \(8, 3, 3\); give it the axes \(s, u, x\)",
+        ),
+        (lambda c: {"tau": c.tau[..., 1:]}, "tau has shape"),
+        (lambda c: {"p_u": 2 * c.p_u}, r"p_u must be >= 0 and sum to 1 .* normalise it"),
+        (lambda c: {"beta": -c.beta}, "beta must be >= 0"),
+        (lambda c: {"b": 0.1}, r"reward must lie in \[0, b\] = \[0, 0.1\], .* or raise b"),
+    ],
+)
+def test_bad_cmdp_is_a_user_error(change, match: str) -> None:
+    """Refused with one line naming the array and the fix (not an assert: python -O
+    removes those)."""
+    c = random_cmdp(0)  # S, X, U = 8, 3, 3
+    parts = {"p_u": c.p_u, "beta": c.beta, "tau": c.tau, "reward": c.reward, "b": c.b}
+    with pytest.raises(UserError, match=match) as e:
+        FiniteCMDP(**{**parts, **change(c)})
+    assert "\n" not in str(e.value)
+
+
+def test_unknown_outer_is_a_user_error() -> None:
+    cmdp = random_cmdp(0)
+    model = observational_model(cmdp)
+    with pytest.raises(UserError, match="outer must be 'max' or 'behaviour', got 'min'"):
+        causal_backup(model, np.zeros(cmdp.n_states), 1.0, GAMMA, "min")  # type: ignore[arg-type]
