@@ -20,12 +20,12 @@ Example:
 from __future__ import annotations
 
 import errno
-import os
 import re
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from confounded_envs.atomic import replaced_via as atomic_replaced_via
 from confounded_envs.errors import UserError
 
 __all__ = ["DiskFullError", "is_disk_full", "disk_full_is_user_error", "replaced_via"]
@@ -81,6 +81,5 @@ def replaced_via(path: Path, tmp: Path) -> Iterator[Path]:
     file at ``path``. A full disk is :func:`disk_full_is_user_error`'s, ``tmp`` removed;
     on any error ``path`` keeps what it held.
     """
-    with disk_full_is_user_error(path, cleanup=[tmp]):
-        yield tmp
-    os.replace(tmp, path)
+    with disk_full_is_user_error(path, cleanup=[tmp]), atomic_replaced_via(path, tmp) as t:
+        yield t

@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from confounded_envs.errors import UserError
+from confounded_envs.resume import MixedResumeError, changed_settings
 from potentials.diskfull import disk_full_is_user_error, replaced_via
 
 __all__ = [
@@ -41,7 +42,7 @@ __all__ = [
 ]
 
 
-class ConfigMismatch(UserError):
+class ConfigMismatch(MixedResumeError):
     """The run directory holds a fit made with another configuration."""
 
 
@@ -164,14 +165,15 @@ class Trainer:
         path = self.run_dir / "config.json"
         text = json.dumps(config, indent=2, sort_keys=True, default=str)
 
-        def fixed(c: dict[str, Any]) -> dict[str, Any]:
-            return {k: v for k, v in c.items() if k not in self.extendable}
-
-        if path.exists() and fixed(json.loads(path.read_text())) != fixed(json.loads(text)):
-            raise ConfigMismatch(
-                f"{self.run_dir} holds a fit made with another configuration ({path}). "
-                "Use another output directory, or delete it to start over."
-            )
+        if path.exists():  # the shared rule (confounded_envs.resume); only epochs may grow
+            saved, now = json.loads(path.read_text()), json.loads(text)
+            changed = changed_settings(saved, now, mutable=self.extendable)
+            if changed:
+                raise ConfigMismatch(
+                    f"{self.run_dir} holds a fit made with another configuration "
+                    f"({', '.join(changed)} differ; {path}). Use another output directory, "
+                    "or delete it to start over."
+                )
         with disk_full_is_user_error(path):
             path.write_text(text + "\n")
 

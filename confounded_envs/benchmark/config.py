@@ -300,7 +300,7 @@ class RunConfig:
         the runner calls with the applied settings and versions too)."""
         import warnings
 
-        from confounded_envs.benchmark.results import write_json_atomic
+        from confounded_envs.atomic import write_json_atomic
 
         warnings.warn(
             "RunConfig.save is deprecated; config.json is written by "

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from confounded_envs.atomic import write_json_atomic, write_text_atomic
 from confounded_envs.errors import UserError
 
 __all__ = [
@@ -79,19 +80,7 @@ def read_done(directory: str | Path) -> dict[str, Any] | None:
     return done
 
 
-def _write_atomic(path: Path, text: str, sync: bool = False) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as f:
-        f.write(text)
-        if sync:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    """``data`` as indented, key-sorted JSON, written aside and renamed into place."""
-    _write_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+_write_atomic = write_text_atomic  # the shared write-then-rename (confounded_envs.atomic)
 
 
 # -- reading ---------------------------------------------------------------------------

@@ -37,6 +37,7 @@ from confounded_envs.benchmark.results import (
 from confounded_envs.benchmark.snapshots import find_snapshot, snapshot_step
 from confounded_envs.errors import UserError
 from confounded_envs.provenance import FIT_LIBRARIES, library_versions, source_revision
+from confounded_envs.resume import changed_settings, refuse_mixed_resume
 
 if TYPE_CHECKING:
     import numpy as np
@@ -167,8 +168,7 @@ def check_compatible(
     if not path.is_file():
         return
     saved = json.loads(path.read_text())
-    old, new = RunConfig.from_dict(saved).identity(), cfg.identity()
-    diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    diff = changed_settings(RunConfig.from_dict(saved).identity(), cfg.identity())
     if saved.get("applied", {}).get("potential_sha256") != applied.get("potential_sha256"):
         diff.append("potential (checkpoint file changed)")
     if saved.get("applied", {}).get("constant") != applied.get("constant"):
@@ -177,11 +177,7 @@ def check_compatible(
     now = (engine or {}).get("precision_applied")
     if was is not None and was != now:
         diff.append(f"precision applied ({was} then, {now} now)")
-    if diff:
-        raise UserError(
-            f"{directory} holds a run with other settings ({', '.join(diff)}); resuming would "
-            "mix them. Use another --out, or delete that run directory to start it over."
-        )
+    refuse_mixed_resume(directory, diff)
 
 
 def versions() -> dict[str, str]:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from confounded_envs.errors import UserError
+from confounded_envs.resume import changed_settings, refuse_mixed_resume
 from potentials.collect.common import atomic_json
 from potentials.diskfull import disk_full_is_user_error
 
@@ -72,11 +73,9 @@ def load_state(run: SacRun) -> dict[str, Any]:
     """The work dir's state (a fresh one if none), refusing a dir of other settings."""
     p = run.work / "state.json"
     state = json.loads(p.read_text()) if p.is_file() else None
-    if state is not None and state["config"] != run.config:
-        raise UserError(
-            f"the work dir {run.work} holds a run with other settings ({state['config']}) than "
-            f"this one ({run.config}); use another --out-dir, or delete {run.work} to start over."
-        )
+    if state is not None:
+        changed = changed_settings(state["config"], run.config)
+        refuse_mixed_resume(run.work, changed, "collection", fix="another --out-dir")
     state = state or {"config": run.config, "timesteps": 0, "snapshots": {}, "latest": None}
     for b in run.budgets:
         if b < state["timesteps"] and str(b) not in state["snapshots"]:

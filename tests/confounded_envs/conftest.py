@@ -28,3 +28,24 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture
+def stop_sb3_before_snapshot(monkeypatch):
+    """``stop(step)``: the SB3 engine stops (KeyboardInterrupt) just before its snapshot
+    at ``step``, after logging that step's rows, as a killed job would; ``stop`` returns
+    the callable that undoes it."""
+    from confounded_envs.benchmark.engines import sb3
+
+    real_save = sb3.save_snapshot
+
+    def stop(step: int):
+        def save(model, directory, state):
+            if state["timesteps"] == step:
+                raise KeyboardInterrupt
+            real_save(model, directory, state)
+
+        monkeypatch.setattr(sb3, "save_snapshot", save)
+        return lambda: monkeypatch.setattr(sb3, "save_snapshot", real_save)
+
+    return stop

@@ -13,7 +13,6 @@ import confounded_envs  # noqa: F401
 from confounded_envs.benchmark.cli import main
 from confounded_envs.benchmark.config import RunConfig, SACConfig
 from confounded_envs.benchmark.engines import run_job
-from confounded_envs.benchmark.engines import sb3 as runner
 from confounded_envs.benchmark.envs import make_train_env
 from confounded_envs.benchmark.executors import run_jobs
 from confounded_envs.benchmark.plan import plan_jobs
@@ -122,7 +121,9 @@ def test_critic_and_actor_learning_rates(tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_continues_from_the_snapshot_and_skips_finished_runs(tmp_path, monkeypatch):
+def test_resume_continues_from_the_snapshot_and_skips_finished_runs(
+    tmp_path, monkeypatch, stop_sb3_before_snapshot
+):
     cfg = RunConfig(ENV, "none", 0, out=str(tmp_path), keep_buffers=True, **TINY)
     run_dir = tmp_path / ENV / "none" / "seed0"
     assert run_job(cfg).status == "finished"
@@ -139,18 +140,11 @@ def test_resume_continues_from_the_snapshot_and_skips_finished_runs(tmp_path, mo
 
     # Stopped after logging the evaluation at 400 but before its snapshot: the rerun
     # drops that row and continues from the snapshot at 300.
-    real_save = runner.save_snapshot
-
-    def crash_at_400(model, directory, state):
-        if state["timesteps"] == 400:
-            raise KeyboardInterrupt
-        real_save(model, directory, state)
-
-    monkeypatch.setattr(runner, "save_snapshot", crash_at_400)
+    restore = stop_sb3_before_snapshot(400)
     with pytest.raises(KeyboardInterrupt):
         run_job(replace(cfg, total_steps=500))
     assert list(_eval(run_dir)["timesteps"]) == [100, 200, 300, 400]
-    monkeypatch.setattr(runner, "save_snapshot", real_save)
+    restore()
     res = run_job(replace(cfg, total_steps=500))
     assert (res.resumed_from, res.timesteps) == (300, 500)
     assert list(_eval(run_dir)["timesteps"]) == [100, 200, 300, 400, 500]

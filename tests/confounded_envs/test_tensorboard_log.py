@@ -84,20 +84,13 @@ def test_shaping_std_is_the_per_step_std_of_the_shaping_term(tmp_path):
 
 
 def test_a_resumed_run_purges_what_the_stopped_process_logged_after_its_snapshot(
-    tmp_path, monkeypatch
+    tmp_path, stop_sb3_before_snapshot
 ):
     cfg = _cfg(tmp_path, "sb3", keep_buffers=True)
-    real_save = sb3_engine.save_snapshot
-
-    def crash_at_200(model, directory, state):
-        if state["timesteps"] == 200:
-            raise KeyboardInterrupt
-        real_save(model, directory, state)
-
-    monkeypatch.setattr(sb3_engine, "save_snapshot", crash_at_200)
+    restore = stop_sb3_before_snapshot(200)
     with pytest.raises(KeyboardInterrupt):
         run_job(cfg)
-    monkeypatch.setattr(sb3_engine, "save_snapshot", real_save)
+    restore()
     assert run_job(cfg).resumed_from == 100
     tb = _scalars(tmp_path / "tb" / ENV / "constant" / "seed0")
     steps = [s for s, _ in tb["eval/return_mean"]]

@@ -1,0 +1,48 @@
+"""Refusing to resume work made with other settings: one rule, one message.
+
+A benchmark run, a potential fit and a dataset collection each save their settings
+and, on a rerun, continue only when the settings that define the work are unchanged
+(the budget may grow). Continuing otherwise would mix two experiments in one folder.
+``confounded_envs`` never imports ``potentials``, so the rule lives here for both.
+
+    >>> changed_settings({"lr": 1e-3, "steps": 10}, {"lr": 3e-4, "steps": 20}, mutable=["steps"])
+    ['lr']
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from confounded_envs.errors import UserError
+
+__all__ = ["changed_settings", "MixedResumeError", "refuse_mixed_resume"]
+
+
+class MixedResumeError(UserError):
+    """A rerun would continue a folder made with other settings."""
+
+
+def changed_settings(
+    saved: Mapping[str, Any], now: Mapping[str, Any], mutable: Iterable[str] = ()
+) -> list[str]:
+    """The names of the settings that differ, sorted; ``mutable`` ones may change."""
+    keys = (set(saved) | set(now)) - set(mutable)
+    return sorted(k for k in keys if saved.get(k) != now.get(k))
+
+
+def refuse_mixed_resume(
+    directory: str | Path, changed: list[str], what: str = "run", fix: str = "another --out"
+) -> None:
+    """Raise :class:`MixedResumeError` naming ``directory`` and ``changed``, if any.
+
+    Args:
+        what: the kind of work ("run", "fit", "collection").
+        fix: how to keep both (the output flag of the command).
+    """
+    if changed:
+        raise MixedResumeError(
+            f"{directory} holds a {what} with other settings ({', '.join(changed)}); "
+            f"resuming would mix them. Use {fix}, or delete {directory} to start it over."
+        )
