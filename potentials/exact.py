@@ -39,7 +39,14 @@ from typing import Literal
 
 import numpy as np
 
-from confounded_envs.errors import UserError
+from confounded_envs.argparsing import (
+    OneLineErrorParser,
+    finite_float,
+    fraction,
+    nonnegative_int,
+    positive_int,
+)
+from confounded_envs.errors import UserError, run_cli
 
 Outer = Literal["max", "behaviour"]
 
@@ -455,18 +462,26 @@ def report(
     return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--report", action="store_true", help="print shares and tightness")
-    parser.add_argument("--n-cmdps", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--gamma", type=float, default=0.9)
-    parser.add_argument("--confounding", type=float, default=0.9)
-    parser.add_argument("--expertise", type=float, nargs="+", default=[1.0, 0.0, -1.0])
+PROG = "python -m potentials.exact"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = OneLineErrorParser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("--report", action="store_true", help="print shares and tightness")
+    p.add_argument("--n-cmdps", type=positive_int, default=200, help="CMDPs per column")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--gamma", type=fraction, default=0.9, help="discount, in [0, 1)")
+    p.add_argument("--confounding", type=finite_float, default=0.9)
+    p.add_argument("--expertise", type=finite_float, nargs="+", default=[1.0, 0.0, -1.0])
+    return p
+
+
+def _main(argv: list[str] | None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if not args.report:
         parser.print_help()
-        return
+        return 0
     print(
         f"{args.n_cmdps} random CMDPs per column, S in 3..8, X in 2..4, U in 2..4, "
         f"gamma={args.gamma}, confounding={args.confounding}, seed={args.seed}"
@@ -478,7 +493,13 @@ def main(argv: list[str] | None = None) -> None:
     print(f"|{'-' * 26}|" + "|".join("-" * 9 for _ in args.expertise) + "|")
     for key in results[0]:
         print(f"| {key:24s} | " + " | ".join(f"{r[key]:7.4f}" for r in results) + " |")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The CLI: a user mistake is one ``error:`` line and exit 2."""
+    return run_cli(lambda: _main(argv), PROG, resumable=False)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

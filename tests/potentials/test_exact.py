@@ -197,3 +197,27 @@ def test_unknown_outer_is_a_user_error() -> None:
     model = observational_model(cmdp)
     with pytest.raises(UserError, match="outer must be 'max' or 'behaviour', got 'min'"):
         causal_backup(model, np.zeros(cmdp.n_states), 1.0, GAMMA, "min")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["--report", "--n-cmdps", "0"], "--n-cmdps: must be an integer > 0, got '0'"),
+        (["--report", "--gamma", "1"], "--gamma: must be a number in [0, 1), got '1'"),
+    ],
+)
+def test_cli_bad_input_is_one_error_line(argv, says, capsys):
+    from potentials.exact import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1 and says in err[0]
+
+
+def test_cli_report_prints_the_table(capsys):
+    from potentials.exact import main
+
+    assert main(["--report", "--n-cmdps", "2", "--expertise", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "2 random CMDPs per column" in out and "| expertise" in out
