@@ -14,6 +14,7 @@ import json
 import sys
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from types import ModuleType
 from typing import Any
 
@@ -32,6 +33,7 @@ from confounded_envs.benchmark.config import (
     ENGINES,
     INVARIANT_ARMS,
     PRECISIONS,
+    SB3_ONLY_ARMS,
     SACConfig,
     check_arm,
     parse_list,
@@ -39,6 +41,10 @@ from confounded_envs.benchmark.config import (
 )
 from confounded_envs.benchmark.engines import MAX_SEEDS_PER_PROCESS
 from confounded_envs.errors import UserError, run_cli
+
+# The default engine of `benchmark run`: sb3 until the learning check passes; its plan
+# (docs/results/plan_learning_check.yaml, on_pass) then makes it "auto".
+DEFAULT_ENGINE = "sb3"
 
 __all__ = ["main", "build_parser"]
 
@@ -153,10 +159,11 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--engine",
-        choices=ENGINES,
-        default="sb3",
-        help="who trains SAC: sb3 (a process a seed) or batched (the seeds of an env "
-        "stacked in one process; docs/benchmark.md, Engines)",
+        choices=("auto", *ENGINES),
+        default=DEFAULT_ENGINE,
+        help="who trains SAC: sb3 (a process a seed), batched (the seeds of an env "
+        "stacked in one process), or auto: batched, and sb3 for framestack "
+        "(docs/benchmark.md, Engines)",
     )
     p.add_argument(
         "--seeds-per-process",
@@ -374,27 +381,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     methods = [m for group in args.methods or [["none"]] for m in group]
     _check_gamma_pbrs(args.gamma_pbrs, methods)
-    jobs = plan.plan_jobs(
-        parse_list(args.env),
-        methods,
-        args.seeds,
-        total_steps=args.steps,
-        eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes,
-        snapshot_every=args.snapshot_every,
-        frame_stack=args.frame_stack,
-        beta=args.beta,
-        gamma_pbrs=1.0 if args.gamma_pbrs is None else args.gamma_pbrs,
-        max_episode_steps=args.max_episode_steps,
-        checkpoint_dir=args.checkpoint_dir,
-        registry=args.registry,
-        out=args.out,
-        sac=sac,
-        engine=args.engine,
-        precision=args.precision,
-        keep_buffers=args.keep_buffers,
-        tensorboard_log=args.tensorboard_log,
-    )
+    jobs = []
+    for engine, engine_methods in engines_for(args.engine, methods).items():
+        jobs += _plan(args, engine, engine_methods, replace(sac))  # one SACConfig each
     if args.tensorboard_log:  # before any training: the package is there, the dir writable
         from confounded_envs.benchmark.tensorboard import check_log_dir
 
@@ -413,6 +402,41 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if failed:
         print(f"{len(failed)} of {len(results)} jobs failed", file=sys.stderr)
     return 1 if failed else 0
+
+
+def engines_for(engine: str, methods: list[str]) -> dict[str, list[str]]:
+    """``--engine auto``: the batched engine, but SB3 for the arms only it runs
+    (:data:`SB3_ONLY_ARMS`); any other value: that engine for every arm."""
+    if engine != "auto":
+        return {engine: methods}
+    sb3 = [m for m in methods if m in SB3_ONLY_ARMS]
+    batched = [m for m in methods if m not in SB3_ONLY_ARMS]
+    return {k: v for k, v in (("batched", batched), ("sb3", sb3)) if v}
+
+
+def _plan(args: argparse.Namespace, engine: str, methods: list[str], sac: Any) -> list[Any]:
+    plan = _import("plan")
+    return plan.plan_jobs(
+        parse_list(args.env),
+        methods,
+        args.seeds,
+        total_steps=args.steps,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        snapshot_every=args.snapshot_every,
+        frame_stack=args.frame_stack,
+        beta=args.beta,
+        gamma_pbrs=1.0 if args.gamma_pbrs is None else args.gamma_pbrs,
+        max_episode_steps=args.max_episode_steps,
+        checkpoint_dir=args.checkpoint_dir,
+        registry=args.registry,
+        out=args.out,
+        sac=sac,
+        engine=engine,
+        precision=args.precision,
+        keep_buffers=args.keep_buffers,
+        tensorboard_log=args.tensorboard_log,
+    )
 
 
 def _cmd_summarize(args: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ __all__ = [
     "METHOD_ORDER",
     "DISPLAY",
     "INVARIANT_ARMS",
+    "SB3_ONLY_ARMS",
     "shaping_of",
     "SHAPING_METHODS",
     "SACConfig",
@@ -66,6 +67,8 @@ METHOD_ORDER = (
 INVARIANT_ARMS = {"causal-invariant": "causal"}
 # The engines that train the protocol's SAC (benchmark/engines/); see docs/benchmark.md.
 ENGINES = ("sb3", "batched")
+# Arms the batched engine does not run (it stacks no frames): `--engine auto` gives them SB3.
+SB3_ONLY_ARMS = ("framestack",)
 PRECISIONS = ("fp32", "bf16")
 # Each engine's policy frequency when none is given: SB3 cannot delay the actor; the
 # batched engine follows the paper's table (2, read as TD3's delay).
@@ -259,7 +262,7 @@ class RunConfig:
                     raise UserError(
                         f"{what} {value} needs --engine batched (SB3 SAC has no such setting)"
                     )
-        elif self.method == "framestack":
+        elif self.method in SB3_ONLY_ARMS:
             raise UserError(
                 "method 'framestack' runs on --engine sb3 only (the batched engine stacks "
                 "no frames); run it in its own command with --engine sb3"

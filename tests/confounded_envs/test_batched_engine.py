@@ -182,8 +182,8 @@ def test_control_arms_share_the_masked_process_and_train_batched(tmp_path):
     "argv, message",
     [
         (["--engine", "batched", "--shaping", "framestack"], "framestack' runs on --engine sb3"),
-        (["--policy-frequency", "2"], "--policy-frequency 2 needs --engine batched"),
-        (["--precision", "bf16"], "--precision bf16 needs --engine batched"),
+        (["--engine", "sb3", "--policy-frequency", "2"], "--policy-frequency 2 needs --engine"),
+        (["--engine", "sb3", "--precision", "bf16"], "--precision bf16 needs --engine batched"),
         (["--engine", "batched", "--residual-blocks", "2", "--net-arch", "64,32"], "one hidden"),
     ],
 )
@@ -192,6 +192,30 @@ def test_bad_engine_settings_fail_before_training(tmp_path, capsys, argv, messag
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())  # nothing was trained or written
+
+
+def test_engine_auto_is_batched_but_sb3_for_framestack():
+    from confounded_envs.benchmark.cli import engines_for
+
+    assert engines_for("auto", ["none", "causal"]) == {"batched": ["none", "causal"]}
+    assert engines_for("auto", ["none", "framestack"]) == {
+        "batched": ["none"],
+        "sb3": ["framestack"],
+    }
+    assert engines_for("sb3", ["none", "framestack"]) == {"sb3": ["none", "framestack"]}
+
+
+def test_engine_auto_plans_batched_jobs_and_sb3_for_framestack(tmp_path, monkeypatch):
+    from confounded_envs.benchmark import executors
+
+    planned = []
+    monkeypatch.setattr(executors, "run_jobs", lambda jobs, *a, **k: planned.extend(jobs) or [])
+    argv = ["run", "--env", ENV, "--shaping", "none,framestack", "--no-preflight",
+            "--engine", "auto", "--steps", "100", "--learning-starts", "10",
+            "--out", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    engines = {c.method: (c.engine, c.sac.policy_frequency) for c in planned}
+    assert engines == {"none": ("batched", 2), "framestack": ("sb3", 1)}
 
 
 def test_a_run_folder_trained_by_another_process_is_refused(tmp_path):
