@@ -52,7 +52,7 @@ def random_return(base_id: str, episodes: int) -> float:
 
 def sac_return(root: Path, base_id: str, steps: int) -> tuple[float, int]:
     """Mean final-window return at ``steps`` of the finished ``full`` runs; the seed count."""
-    from confounded_envs.benchmark.results import read_done
+    from confounded_envs.benchmark.results import EVAL_FILE, read_done, read_result_csv
     from confounded_envs.benchmark.stats import final_window
 
     finals = []
@@ -60,10 +60,9 @@ def sac_return(root: Path, base_id: str, steps: int) -> tuple[float, int]:
         done = read_done(run)
         if done is None or done["timesteps"] < steps:
             continue
-        import pandas as pd
-
-        ev = pd.read_csv(run / "eval.csv")
-        finals.append(final_window(ev[ev["timesteps"] <= steps]["mean_return"].to_numpy()))
+        ev = read_result_csv(run / EVAL_FILE)  # the validated reader summarize uses
+        kept = ev.column("timesteps") <= steps
+        finals.append(final_window(ev.column("mean_return")[kept]))
     if not finals:
         raise SystemExit(f"no finished full-state run of {base_id} at {steps} steps under {root}")
     return float(np.mean(finals)), len(finals)

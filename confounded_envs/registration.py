@@ -61,7 +61,8 @@ VECTOR_ENTRY_POINT = "confounded_envs.registration:make_confounded_vector"
 Shaping = str | Path | Callable[[np.ndarray], float] | Potential | None
 
 
-def _base_creator(base_id: str, requires: str | None) -> tuple[Callable[..., gym.Env], dict]:
+def _import_requires(base_id: str, requires: str | None) -> None:
+    """Import (and so register) the package a base task needs, or say how to install it."""
     if requires:
         try:
             gym.register_envs(importlib.import_module(requires))
@@ -69,6 +70,10 @@ def _base_creator(base_id: str, requires: str | None) -> tuple[Callable[..., gym
             raise ImportError(
                 f"{base_id} needs the package {requires!r}: pip install 'confounded-envs[adroit]'"
             ) from e
+
+
+def _base_creator(base_id: str, requires: str | None) -> tuple[Callable[..., gym.Env], dict]:
+    _import_requires(base_id, requires)
     spec = gym.spec(base_id)
     entry_point = spec.entry_point
     if entry_point is None:
@@ -220,7 +225,7 @@ def make_base(base_id: str, **kwargs: Any) -> gym.Env:
     :mod:`confounded_envs.wrappers.adroit_reward`). The ``full`` arm and the reference
     scores use it, so the full-state and confounded runs are scored alike."""
     task = _task(base_id)
-    _base_creator(base_id, task.requires if task else None)  # registers the package's IDs
+    _import_requires(base_id, task.requires if task else None)
     return fix_adroit_reward(gym.make(base_id, **kwargs), base_id)
 
 
