@@ -34,6 +34,7 @@ from confounded_envs.benchmark.config import (
     INVARIANT_ARMS,
     PRECISIONS,
     SB3_ONLY_ARMS,
+    ENGINE_OF_ARM,
     SACConfig,
     check_arm,
     parse_list,
@@ -160,10 +161,11 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--engine",
         choices=("auto", *ENGINES),
-        default=DEFAULT_ENGINE,
-        help="who trains SAC: sb3 (a process a seed), batched (the seeds of an env "
-        "stacked in one process), or auto: batched, and sb3 for framestack "
-        "(docs/benchmark.md, Engines)",
+        default=None,
+        help=f"who trains SAC: sb3 (a process a seed), batched (the seeds of an env "
+        "stacked in one process), or auto: batched, and sb3 for framestack; method "
+        f"recurrent always runs on its own engine (default: {DEFAULT_ENGINE}; "
+        "docs/benchmark.md, Engines)",
     )
     p.add_argument(
         "--seeds-per-process",
@@ -266,6 +268,19 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         choices=PRECISIONS,
         default="fp32",
         help="batched: bf16 matmuls with fp32 master weights (fp32 where the CPU lacks bf16)",
+    )
+    s.add_argument(
+        "--seq-len",
+        type=int,
+        default=_D.seq_len,
+        help="recurrent: transitions a sampled segment (1 to the episode limit; the "
+        "paper's step size)",
+    )
+    s.add_argument(
+        "--seq-batch",
+        type=int,
+        default=_D.seq_batch,
+        help="recurrent: segments a gradient step (the paper's batch size)",
     )
 
 
@@ -378,6 +393,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         device=args.device,
         policy_frequency=args.policy_frequency,
         residual_blocks=args.residual_blocks,
+        seq_len=args.seq_len,
+        seq_batch=args.seq_batch,
     )
     methods = [m for group in args.methods or [["none"]] for m in group]
     _check_gamma_pbrs(args.gamma_pbrs, methods)
@@ -404,14 +421,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def engines_for(engine: str, methods: list[str]) -> dict[str, list[str]]:
-    """``--engine auto``: the batched engine, but SB3 for the arms only it runs
-    (:data:`SB3_ONLY_ARMS`); any other value: that engine for every arm."""
-    if engine != "auto":
-        return {engine: methods}
-    sb3 = [m for m in methods if m in SB3_ONLY_ARMS]
-    batched = [m for m in methods if m not in SB3_ONLY_ARMS]
-    return {k: v for k, v in (("batched", batched), ("sb3", sb3)) if v}
+def engines_for(engine: str | None, methods: list[str]) -> dict[str, list[str]]:
+    """Each engine's arms. An arm with an engine of its own (:data:`ENGINE_OF_ARM`) gets
+    it unless ``--engine`` names another (which ``RunConfig`` refuses in one line);
+    ``auto``: the batched engine, but SB3 for the arms only it runs
+    (:data:`SB3_ONLY_ARMS`); ``None``: :data:`DEFAULT_ENGINE`; any other value: that
+    engine for the other arms."""
+    out: dict[str, list[str]] = {}
+    for m in methods:
+        if m in ENGINE_OF_ARM and engine in (None, "auto"):
+            e = ENGINE_OF_ARM[m]
+        elif engine == "auto":
+            e = "sb3" if m in SB3_ONLY_ARMS else "batched"
+        else:
+            e = engine or DEFAULT_ENGINE
+        out.setdefault(e, []).append(m)
+    return out
 
 
 def _plan(args: argparse.Namespace, engine: str, methods: list[str], sac: Any) -> list[Any]:

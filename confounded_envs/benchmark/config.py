@@ -9,6 +9,7 @@ against it before resuming (see :func:`RunConfig.identity`).
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -28,6 +29,7 @@ __all__ = [
     "DISPLAY",
     "INVARIANT_ARMS",
     "SB3_ONLY_ARMS",
+    "ENGINE_OF_ARM",
     "shaping_of",
     "SHAPING_METHODS",
     "SACConfig",
@@ -55,42 +57,57 @@ DISPLAY = {
     "causal-invariant": "Causal PBRS (invariant)",
     "full": "Full State SAC",
     "framestack": "Frame-stack SAC",
+    "recurrent": "Recurrent SAC",
 }
 ARMS = tuple(DISPLAY)
 # The paper's column order, the controls just before causal, then anything else (e.g.
 # your own algorithm) alphabetically.
 METHOD_ORDER = (
-    "full", "none", "cql", "trex", "framestack", "constant", "causal-invariant", "causal",
+    "full", "none", "cql", "trex", "recurrent", "framestack", "constant", "causal-invariant",
+    "causal",
 )  # fmt: skip
 # Arms trained on another arm's potential with gamma_pbrs = SAC's gamma (so the shaping
 # is policy-invariant under SAC's discount): arm -> the shaping its env loads.
 INVARIANT_ARMS = {"causal-invariant": "causal"}
 # The engines that train the protocol's SAC (benchmark/engines/); see docs/benchmark.md.
-ENGINES = ("sb3", "batched")
+ENGINES = ("sb3", "batched", "recurrent")
 # Arms the batched engine does not run (it stacks no frames): `--engine auto` gives them SB3.
 SB3_ONLY_ARMS = ("framestack",)
+# Arms with an engine of their own, chosen by the arm (`--engine` need not name it).
+ENGINE_OF_ARM = {"recurrent": "recurrent"}
 PRECISIONS = ("fp32", "bf16")
 # Each engine's policy frequency when none is given: SB3 cannot delay the actor; the
 # batched engine follows the paper's table (2, read as TD3's delay).
-DEFAULT_POLICY_FREQUENCY = {"sb3": 1, "batched": 2}
+DEFAULT_POLICY_FREQUENCY = {"sb3": 1, "batched": 2, "recurrent": 2}
 # Where our SAC differs from the paper's; each run saves its engine's in config.json.
 _SHARED_DEVIATIONS = {
-    "recurrent_sac": "not in SB3; the 'framestack' method stacks the last k observations",
     "learning_starts_buffer_size": "not in the paper; CleanRL SAC defaults (5000, 1e6)",
+}
+_BATCHED_DEVIATIONS = {
+    "snapshot_truncation": "a snapshot ends the running training episodes as a "
+    "truncation would (the env resets, reseeded from (seed, step)); this makes a "
+    "resumed run bit-identical to an uninterrupted one",
+    "policy_delay": "--policy-frequency k: one actor update every k-th gradient step "
+    "(TD3's reading; CleanRL makes k actor updates every k-th step)",
 }
 ENGINE_DEVIATIONS = {
     "sb3": {
+        "recurrent_sac": "not in SB3; method 'recurrent' runs on its own engine "
+        "(docs/benchmark.md, Recurrent SAC)",
         "policy_delay": "paper: actor trained every 2nd step; SB3 SAC: at every gradient step",
         "learning_rates": "SB3 has one lr; SplitLRSAC gives the critic optimizer its own (q_lr)",
         **_SHARED_DEVIATIONS,
     },
-    "batched": {
-        "snapshot_truncation": "a snapshot ends the running training episodes as a "
-        "truncation would (the env resets, reseeded from (seed, step)); this makes a "
-        "resumed run bit-identical to an uninterrupted one",
-        "policy_delay": "--policy-frequency k: one actor update every k-th gradient step "
-        "(TD3's reading; CleanRL makes k actor updates every k-th step)",
+    "batched": {**_BATCHED_DEVIATIONS, **_SHARED_DEVIATIONS},
+    # The paper gives only batch 16 and step size 50; docs/benchmark.md, "Recurrent SAC".
+    "recurrent": {
+        **_BATCHED_DEVIATIONS,
         **_SHARED_DEVIATIONS,
+        "recurrent_design": "the paper gives no architecture: separate GRU encoders (128 "
+        "units) for actor and critic over (obs, previous action, previous reward), as "
+        "Ni et al. 2022; the twin Q heads share the critic's encoder",
+        "segment_start_state": "a sampled segment's encoder state starts at zero at its "
+        "first step (mid-episode too), not from the episode's history (no burn-in)",
     },
 }
 DEVIATIONS = ENGINE_DEVIATIONS["sb3"]  # what SB3 runs record (the default engine)
@@ -119,6 +136,12 @@ def check_arm(method: str) -> str:
         UserError: naming the arms to choose from.
     """
     if method not in ARMS:
+        parts = set(re.split(r"[-+_,]", method))
+        if "recurrent" in parts and parts & set(SHAPING_METHODS):
+            raise UserError(
+                f"method {method!r}: recurrent SAC with a shaping is out of scope (the "
+                "'recurrent' arm trains unshaped); run 'recurrent' beside the shaped arm"
+            )
         raise UserError(f"unknown method {method!r}; choose from {', '.join(ARMS)}")
     return method
 
@@ -166,8 +189,16 @@ class SACConfig:
     # 0: the plain MLP of net_arch; K > 0: K residual blocks of net_arch's single width
     # (batched engine only; engines/batched/nets.py says what a block is).
     residual_blocks: int = 0
+    # Recurrent engine: a gradient step samples seq_batch segments of seq_len transitions
+    # a seed (the paper's "Recurrent SAC Batch Size 16" and "Step Size 50").
+    seq_len: int = 50
+    seq_batch: int = 16
 
     def __post_init__(self) -> None:
+        for name in ("seq_len", "seq_batch"):
+            if getattr(self, name) < 1:
+                flag = "--" + name.replace("_", "-")
+                raise UserError(f"{flag} must be at least 1, got {getattr(self, name)}")
         if self.policy_frequency is not None and self.policy_frequency < 1:
             raise UserError(f"policy_frequency must be >= 1, got {self.policy_frequency}")
         if self.residual_blocks < 0:
@@ -198,7 +229,8 @@ class RunConfig:
         max_episode_steps: override the env's episode limit (tests, quick checks).
         checkpoint_dir, registry: where the shaping potentials are found.
         out: root of the results tree.
-        engine: ``"sb3"`` (one process a seed) or ``"batched"`` (seeds stacked in one process).
+        engine: ``"sb3"`` (one process a seed), ``"batched"`` (seeds stacked in one
+            process) or ``"recurrent"`` (method ``recurrent`` only: its seeds stacked).
         precision: ``"fp32"`` or ``"bf16"`` matmuls (batched engine; falls back to fp32
             on a CPU without native bf16, recorded in config.json).
         keep_buffers: keep a finished run's replay buffer (deleted by default).
@@ -248,6 +280,19 @@ class RunConfig:
     def _check_engine(self) -> None:
         if self.engine not in ENGINES:
             raise UserError(f"unknown engine {self.engine!r}; choose from {', '.join(ENGINES)}")
+        own = ENGINE_OF_ARM.get(self.method)
+        if own is not None and self.engine != own:
+            raise UserError(
+                f"method {self.method!r} runs on its own engine ({own!r}); drop --engine "
+                f"{self.engine} (or give --engine auto)"
+            )
+        if own is None and self.engine in ENGINE_OF_ARM.values():
+            raise UserError(
+                f"engine {self.engine!r} trains only method 'recurrent', not {self.method!r}; "
+                "use --engine auto"
+            )
+        if self.engine == "recurrent" and self.precision != "fp32":
+            raise UserError(f"--precision {self.precision}: the recurrent engine runs fp32 only")
         if self.precision not in PRECISIONS:
             raise UserError(f"unknown precision {self.precision!r}; choose from fp32, bf16")
         if self.sac.policy_frequency is None:
@@ -282,7 +327,7 @@ class RunConfig:
 
     @property
     def mutable_fields(self) -> tuple[str, ...]:
-        if self.engine == "batched":
+        if self.engine != "sb3":
             return tuple(f for f in self._MUTABLE if f != "snapshot_every") + ("keep_buffers",)
         return (*self._MUTABLE, "keep_buffers")
 

@@ -16,7 +16,7 @@ from confounded_envs.errors import UserError
 from confounded_envs.ids import parse_confounded_id
 from confounded_envs.registry import CheckpointNotFoundError, package_registry
 
-__all__ = ["plan_jobs", "preflight", "check_env"]
+__all__ = ["plan_jobs", "preflight", "check_env", "check_seq_len"]
 
 _SHOWN_IDS = 8  # confounded IDs listed in an error message
 
@@ -66,6 +66,21 @@ def check_env(env_id: str, method: str) -> None:
     raise UserError(f"unknown env {env_id!r}; registered confounded IDs: {_some(ids)}")
 
 
+def check_seq_len(env_id: str, cfg: RunConfig) -> None:
+    """Refuse a recurrent segment longer than an episode can be.
+
+    Raises:
+        UserError: naming the valid range, 1 to the env's episode limit.
+    """
+    spec = gym.spec(env_id)
+    limit = cfg.max_episode_steps or spec.max_episode_steps
+    if limit is not None and cfg.sac.seq_len > limit:
+        raise UserError(
+            f"--seq-len {cfg.sac.seq_len} is longer than an episode of {env_id} can be "
+            f"({limit} steps); give 1 to {limit}"
+        )
+
+
 def _warn_no_training(cfg: RunConfig) -> None:
     if cfg.sac.learning_starts >= cfg.total_steps:
         warnings.warn(
@@ -99,6 +114,8 @@ def plan_jobs(
     for env_id in envs:
         for method in methods:
             check_env(env_id, method)
+            if method == "recurrent":
+                check_seq_len(env_id, template)
             for seed in seeds:
                 key = (env_key(env_id, method), method, seed)
                 if key not in seen:

@@ -1,11 +1,13 @@
 """The engines that train the protocol's SAC, and the *units* the executors run.
 
 - ``sb3``: SB3's SAC, one (env, method, seed) job a unit (``engines/sb3.py``);
-- ``batched``: the seeds of one env stacked in one process (``engines/batched/``).
+- ``batched``: the seeds of one env stacked in one process (``engines/batched/``);
+- ``recurrent``: recurrent SAC (method ``recurrent``), its seeds stacked in one process
+  as the batched engine's (``engines/recurrent/``).
 
 A unit is the list of jobs one process trains: one SB3 job, or the seeds (of one or more
-arms of one env, with equal observation sizes and settings) that one batched process
-steps in lockstep. Both engines write the same run folders, so ``summarize``, the plots
+arms of one env, with equal observation sizes and settings) that one batched (or
+recurrent) process steps in lockstep. All engines write the same run folders, so ``summarize``, the plots
 and the executors read their runs alike. A seed's run does not depend on which seeds
 share its unit.
 """
@@ -14,7 +16,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from confounded_envs.benchmark.config import RunConfig, order_methods
@@ -58,7 +60,7 @@ def make_units(
     units: list[Unit] = [[c] for c in configs if c.engine == "sb3"]
     groups: dict[str, list[RunConfig]] = {}
     for c in configs:
-        if c.engine == "batched":
+        if c.engine != "sb3":  # the engine is part of the key: one engine a process
             groups.setdefault(_group_key(c), []).append(c)
     per_group = max(1, math.ceil(workers / max(1, len(groups))))
     for group in groups.values():
@@ -92,9 +94,22 @@ def run_unit(unit: Unit, progress: str = "none") -> list[JobResult]:
             return [job.finish(run_sb3_job(job, progress))]
         finally:
             job.close()
+    if cfg.engine == "recurrent":
+        from confounded_envs.benchmark.engines.recurrent.runner import (
+            recurrent_settings,
+            run_recurrent,
+        )
+
+        return _run_stack(unit, recurrent_settings(cfg.sac.device), run_recurrent, progress)
     from confounded_envs.benchmark.engines.batched.runner import engine_settings, run_batched
 
-    applied: dict[str, Any] = engine_settings(cfg.precision, cfg.sac.device)
+    return _run_stack(unit, engine_settings(cfg.precision, cfg.sac.device), run_batched, progress)
+
+
+def _run_stack(
+    unit: Unit, applied: dict[str, Any], train: Callable[..., int], progress: str
+) -> list[JobResult]:
+    """Prepare a stacked unit's jobs, train the unfinished ones with ``train``, finish them."""
     results: list[JobResult] = []
     jobs: list[JobContext] = []
     try:
@@ -102,7 +117,7 @@ def run_unit(unit: Unit, progress: str = "none") -> list[JobResult]:
             job = prepare_job(c, {**applied, "seeds_in_process": [u.seed for u in unit]})
             (results if isinstance(job, JobResult) else jobs).append(job)  # type: ignore[arg-type]
         if jobs:
-            steps = run_batched(jobs, applied, progress)
+            steps = train(jobs, applied, progress)
             results += [j.finish(steps) for j in jobs]
         return results
     finally:

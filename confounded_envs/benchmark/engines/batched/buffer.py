@@ -25,23 +25,31 @@ _START = 1024  # first allocation, transitions
 class ReplayBuffer:
     """Transitions of one seed.
 
+    A subclass stores more per transition by extending :attr:`fields` and
+    :meth:`_shapes` (the recurrent engine's sequence buffer does).
+
     Args:
         obs_dim, act_dim: sizes of one observation and one action.
         capacity: the most transitions kept (``buffer_size``).
         rng: the seed's numpy generator; draws the sampled indices.
     """
 
+    fields: tuple[str, ...] = FIELDS
+
     def __init__(self, obs_dim: int, act_dim: int, capacity: int, rng: np.random.Generator):
         self.obs_dim, self.act_dim, self.capacity, self.rng = obs_dim, act_dim, capacity, rng
         self.added = 0  # transitions ever added; the newest sits at (added - 1) % capacity
         self._data = self._empty(min(_START, capacity))
 
+    def _shapes(self) -> dict[str, tuple[tuple[int, ...], type]]:
+        """Each field's shape per transition, and its dtype."""
+        o, a = (self.obs_dim,), (self.act_dim,)
+        f32 = np.float32
+        return {"obs": (o, f32), "action": (a, f32), "reward": ((), f32), "next_obs": (o, f32),
+                "terminated": ((), f32)}  # fmt: skip
+
     def _empty(self, n: int) -> dict[str, np.ndarray]:
-        o, a = self.obs_dim, self.act_dim
-        shapes = {"obs": (n, o), "action": (n, a), "reward": (n,), "next_obs": (n, o)}
-        data = {k: np.zeros(s, np.float32) for k, s in shapes.items()}
-        data["terminated"] = np.zeros(n, np.float32)
-        return data
+        return {k: np.zeros((n, *s), dtype) for k, (s, dtype) in self._shapes().items()}
 
     def __len__(self) -> int:
         return min(self.added, self.capacity)
@@ -92,7 +100,7 @@ class ReplayBuffer:
     def add_chunk(self, chunk: dict[str, np.ndarray]) -> None:
         """Append a chunk from :meth:`chunk` (as if its transitions were added one by one)."""
         n = len(chunk["reward"])
-        for k in FIELDS:
+        for k in self.fields:
             if chunk[k].shape[1:] != self._data[k].shape[1:] or len(chunk[k]) != n:
                 raise ValueError(f"chunk field {k!r} has shape {chunk[k].shape}")
         # Only what would survive the overwriting is copied.
@@ -100,6 +108,6 @@ class ReplayBuffer:
         while len(self._data["reward"]) < min(self.added + n, self.capacity):
             self._grow()
         idx = (self.added + np.arange(skip, n)) % self.capacity
-        for k in FIELDS:
+        for k in self.fields:
             self._data[k][idx] = chunk[k][skip:]
         self.added += n

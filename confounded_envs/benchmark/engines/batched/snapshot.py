@@ -20,33 +20,46 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from confounded_envs.benchmark.engines.batched.buffer import FIELDS, ReplayBuffer
-from confounded_envs.benchmark.engines.batched.sac import BatchedSAC
+from confounded_envs.benchmark.engines.batched.buffer import ReplayBuffer
 from confounded_envs.benchmark.snapshots import find_snapshot, write_snapshot
 from confounded_envs.errors import UserError
 
-__all__ = ["BUFFER_DIR", "save_seed", "load_seed", "delete_buffer", "find_snapshot"]
+__all__ = ["StackedLearner", "BUFFER_DIR", "save_seed", "load_seed", "delete_buffer", "find_snapshot"]
 
 BUFFER_DIR = "buffer"
 LEARNER_FILE, STATE_FILE = "learner.safetensors", "state.json"
 _NETS = ("actor", "critic", "critic_target")
 
 
-def _named(sac: BatchedSAC) -> dict[str, torch.nn.Module]:
+class StackedLearner(Protocol):
+    """What a snapshot holds of a learner: three seed-stacked nets (every parameter has
+    the seed on dimension 0), their two Adam optimizers, one torch stream a seed and the
+    update count. The batched and the recurrent engines' learners both are one."""
+
+    actor: torch.nn.Module
+    critic: torch.nn.Module
+    critic_target: torch.nn.Module
+    actor_opt: torch.optim.Optimizer
+    critic_opt: torch.optim.Optimizer
+    generators: list[torch.Generator]
+    updates: int
+
+
+def _named(sac: StackedLearner) -> dict[str, torch.nn.Module]:
     return {"actor": sac.actor, "critic": sac.critic, "critic_target": sac.critic_target}
 
 
-def _optimizers(sac: BatchedSAC) -> dict[str, tuple[torch.optim.Optimizer, torch.nn.Module]]:
+def _optimizers(sac: StackedLearner) -> dict[str, tuple[torch.optim.Optimizer, torch.nn.Module]]:
     return {"actor_opt": (sac.actor_opt, sac.actor), "critic_opt": (sac.critic_opt, sac.critic)}
 
 
-def seed_tensors(sac: BatchedSAC, i: int) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+def seed_tensors(sac: StackedLearner, i: int) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Seed ``i``'s slice of the learner: tensors, and the scalars that go in JSON."""
     tensors: dict[str, torch.Tensor] = {}
     for net_name, net in _named(sac).items():
@@ -66,7 +79,7 @@ def seed_tensors(sac: BatchedSAC, i: int) -> tuple[dict[str, torch.Tensor], dict
 
 
 def load_seed_tensors(
-    sac: BatchedSAC, i: int, tensors: dict[str, torch.Tensor], scalars: dict[str, Any]
+    sac: StackedLearner, i: int, tensors: dict[str, torch.Tensor], scalars: dict[str, Any]
 ) -> None:
     """Put a seed's slice (from :func:`seed_tensors`) into slot ``i`` of ``sac``."""
     with torch.no_grad():
@@ -108,7 +121,7 @@ def _prune(chunks: list[str], added: int, capacity: int) -> list[str]:
 
 
 def save_seed(
-    run: Path, sac: BatchedSAC, i: int, buffer: ReplayBuffer, state: dict[str, Any]
+    run: Path, sac: StackedLearner, i: int, buffer: ReplayBuffer, state: dict[str, Any]
 ) -> None:
     """Snapshot seed ``i`` (slot ``i`` of ``sac``) into its run folder ``run``.
 
@@ -141,7 +154,7 @@ def save_seed(
         (chunk_dir / name).unlink(missing_ok=True)
 
 
-def load_seed(run: Path, sac: BatchedSAC, i: int, buffer: ReplayBuffer) -> dict[str, Any]:
+def load_seed(run: Path, sac: StackedLearner, i: int, buffer: ReplayBuffer) -> dict[str, Any]:
     """Restore seed ``i`` from its newest complete snapshot; returns the runner's state.
 
     Raises:
@@ -166,7 +179,7 @@ def load_seed(run: Path, sac: BatchedSAC, i: int, buffer: ReplayBuffer) -> dict[
     buffer.added = int(chunks[0].split("-")[0]) if chunks else 0  # older ones were pruned
     for name in chunks:
         with np.load(chunk_dir / name) as z:
-            buffer.add_chunk({k: z[k] for k in FIELDS})
+            buffer.add_chunk({k: z[k] for k in buffer.fields})
     if buffer.added != state["buffer_added"]:
         raise UserError(f"{snapshot}: its buffer chunks do not add up; delete {run} to start over")
     buffer.rng.bit_generator.state = state["numpy_rng"]

@@ -1,0 +1,173 @@
+"""The recurrent engine end to end on tiny budgets: run folders, memory resets, resume,
+independence of seeds, and the method's bad input."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+import confounded_envs  # noqa: F401
+from confounded_envs.benchmark.cli import engines_for, main
+from confounded_envs.benchmark.config import RunConfig, SACConfig
+from confounded_envs.benchmark.engines import make_units, run_job, run_unit
+from confounded_envs.benchmark.engines.recurrent.sac import RecurrentSAC
+from confounded_envs.benchmark.plan import plan_jobs
+from confounded_envs.errors import UserError
+
+ENV = "ConfoundedHopper-v5-mask2"
+TINY_SAC = SACConfig(net_arch=[16, 16], buffer_size=2_000, learning_starts=40, seq_len=6,
+                     seq_batch=4)  # fmt: skip
+TINY = dict(total_steps=120, eval_every=40, eval_episodes=2, snapshot_every=40,
+            max_episode_steps=10, engine="recurrent")  # fmt: skip
+
+
+def _cfg(tmp_path: Path, seed: int = 0, name: str = "runs", **kw) -> RunConfig:
+    settings = {**TINY, "sac": replace(TINY_SAC), **kw}
+    return RunConfig(ENV, "recurrent", seed, out=str(tmp_path / name), **settings)
+
+
+def _run_dir(cfg: RunConfig) -> Path:
+    return Path(cfg.out) / ENV / "recurrent" / f"seed{cfg.seed}"
+
+
+def _files(cfg: RunConfig) -> dict[str, object]:
+    d = _run_dir(cfg)
+    out: dict[str, object] = {n: (d / n).read_text() for n in ("eval.csv", "train.csv")}
+    out.update(load_file(str(d / "snapshot" / "learner.safetensors")))
+    state = json.loads((d / "snapshot" / "state.json").read_text())
+    out["state"] = {k: v for k, v in state.items() if k != "buffer_chunks"}
+    return out
+
+
+def _assert_same(a: dict[str, object], b: dict[str, object]) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        if isinstance(a[k], torch.Tensor):
+            assert torch.equal(a[k], b[k]), k  # type: ignore[arg-type]
+        else:
+            assert a[k] == b[k], k
+
+
+def test_recurrent_run_writes_the_protocols_run_folder(tmp_path):
+    cfg = _cfg(tmp_path)
+    res = run_job(cfg)
+    assert res.status == "finished" and res.timesteps == 120
+    d = _run_dir(cfg)
+    evals = (d / "eval.csv").read_text().splitlines()
+    assert [line.split(",")[0] for line in evals[1:]] == ["40", "80", "120"]
+    config = json.loads((d / "config.json").read_text())
+    assert config["engine"] == "recurrent" and config["sac"]["seq_len"] == 6
+    assert config["applied"] == {"shaped": False}
+    assert "recurrent_design" in config["deviations"]
+    tensors = load_file(str(d / "snapshot" / "learner.safetensors"))
+    assert "actor.encoder.w_hh" in tensors and "critic.heads.net.output.weight" in tensors
+    assert run_job(cfg).status == "skipped"
+
+
+def test_memory_starts_fresh_at_every_episode_start_in_training_and_evaluation(
+    tmp_path, monkeypatch
+):
+    """The actor's first step after every env reset (training, evaluation) starts from a
+    zero state and zero previous action and reward; every later step does not."""
+    import gymnasium as gym
+
+    seen: list[object] = []
+    observe, reset = RecurrentSAC.observe, gym.wrappers.TimeLimit.reset
+
+    def record(self, x, h):
+        seen.append((x.clone(), h.clone()))
+        return observe(self, x, h)
+
+    def mark(self, **kw):
+        seen.append("reset")
+        return reset(self, **kw)
+
+    monkeypatch.setattr(RecurrentSAC, "observe", record)
+    monkeypatch.setattr(gym.wrappers.TimeLimit, "reset", mark)
+    run_job(_cfg(tmp_path, total_steps=40, eval_every=40, snapshot_every=40))
+    steps = [i for i, s in enumerate(seen) if s != "reset"]
+    assert len(steps) >= 40 + 2  # 40 training steps, then two eval episodes
+    starts = 0
+    for i in steps:
+        x, h = seen[i]  # type: ignore[misc]
+        fresh = seen[i - 1] == "reset"
+        starts += fresh
+        assert bool((h == 0).all()) == fresh, i
+        history = x[..., 10:]  # previous action and reward (Hopper-mask2: 10 obs dims)
+        if fresh:
+            assert not history.any(), i
+        elif seen[i - 2] != "reset":  # the step after a reset holds its first action
+            assert history.any(), i
+    assert starts >= 1 + 2 + 3  # the run's start, the eval episodes, the time limits
+
+
+def test_seed_alone_and_among_others_give_identical_runs(tmp_path):
+    alone = _cfg(tmp_path, seed=3, name="alone")
+    run_unit([alone])
+    among = [_cfg(tmp_path, seed=s, name="among") for s in (0, 3)]
+    assert [r.status for r in run_unit(among)] == ["finished"] * 2
+    _assert_same(_files(alone), _files(among[1]))
+
+
+def test_killed_run_resumes_bit_identically(tmp_path, monkeypatch):
+    straight = _cfg(tmp_path, name="straight", keep_buffers=True)
+    run_job(straight)
+    killed = _cfg(tmp_path, name="killed", keep_buffers=True)
+    real = RecurrentSAC.update
+    calls = {"n": 0}
+
+    def die_mid_way(self, batch, mask):
+        calls["n"] += 1
+        if calls["n"] == 60:  # step 100: after the snapshot at 80
+            raise KeyboardInterrupt
+        return real(self, batch, mask)
+
+    monkeypatch.setattr(RecurrentSAC, "update", die_mid_way)
+    with pytest.raises(KeyboardInterrupt):
+        run_job(killed)
+    monkeypatch.setattr(RecurrentSAC, "update", real)
+    res = run_job(killed)
+    assert res.resumed_from == 80
+    _assert_same(_files(straight), _files(killed))
+
+
+def test_the_method_chooses_its_engine_and_units_keep_engines_apart(tmp_path):
+    assert engines_for(None, ["none", "recurrent"]) == {"sb3": ["none"], "recurrent": ["recurrent"]}
+    assert engines_for("auto", ["causal", "recurrent"]) == {
+        "batched": ["causal"], "recurrent": ["recurrent"]
+    }  # fmt: skip
+    recurrent = [_cfg(tmp_path, seed=s) for s in range(2)]
+    batched = [replace(c, method="none", engine="batched") for c in recurrent]
+    units = make_units(recurrent + batched, workers=1)
+    assert sorted([(c.engine, c.seed) for c in u] for u in units) == [
+        [("batched", 0), ("batched", 1)], [("recurrent", 0), ("recurrent", 1)]
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--methods", "recurrent", "--engine", "batched"], "runs on its own engine"),
+        (["--methods", "none", "--engine", "recurrent"], "trains only method 'recurrent'"),
+        (["--methods", "recurrent", "--seq-len", "0"], "--seq-len must be at least 1, got 0"),
+        (["--methods", "recurrent", "--seq-len", "1001"], "give 1 to 1000"),
+        (["--methods", "recurrent", "--seq-batch", "0"], "--seq-batch must be at least 1"),
+        (["--methods", "recurrent-causal"], "recurrent SAC with a shaping is out of scope"),
+    ],
+)
+def test_bad_recurrent_settings_fail_in_one_line_before_training(tmp_path, capsys, argv, message):
+    code = main(["run", "--env", ENV, "--steps", "100", "--out", str(tmp_path), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_seq_len_is_checked_against_the_episode_limit_given(tmp_path):
+    with pytest.raises(UserError, match="longer than an episode.*give 1 to 10"):
+        plan_jobs([ENV], ["recurrent"], [0], engine="recurrent", max_episode_steps=10,
+                  sac=replace(TINY_SAC, seq_len=11), out=str(tmp_path))  # fmt: skip
