@@ -16,14 +16,11 @@ again with the same command, a killed fit resumes from its last epoch.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import functools
 import importlib
-import inspect
 import json
 import sys
-import textwrap
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,10 +34,12 @@ from confounded_envs.argparsing import (
     add_register_flag,
     add_threads_flag,
 )
+from confounded_envs.config_fields import add_field_flags
+from confounded_envs.config_fields import field_docs as field_docs  # its old home was here
 from confounded_envs.errors import UserError, run_cli
 from confounded_envs.registry import CONSTANT, CONSTANT_SOURCE
 from potentials.diskfull import disk_full_is_user_error
-from potentials.hyperparams import FitConfig, argtype, check_config
+from potentials.hyperparams import FitConfig, check_config
 
 if TYPE_CHECKING:
     from potentials.training import FitOutput
@@ -70,42 +69,9 @@ def method(name: str) -> tuple[type[FitConfig], Callable[..., FitOutput]]:
     return getattr(m, cfg), getattr(m, fn)
 
 
-def field_docs(cls: type) -> dict[str, str]:
-    """Attribute docstrings of a dataclass (the string literal under each field)."""
-    node = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0]
-    if not isinstance(node, ast.ClassDef):  # a caller's bug: inspect found no class
-        raise TypeError(f"field_docs needs a class, got {cls!r}")
-    body = node.body
-    docs = {}
-    for a, b in zip(body, body[1:], strict=False):
-        if (
-            isinstance(a, ast.AnnAssign)
-            and isinstance(a.target, ast.Name)
-            and isinstance(b, ast.Expr)
-            and isinstance(b.value, ast.Constant)
-            and isinstance(b.value.value, str)
-        ):
-            docs[a.target.id] = b.value.value.strip()
-    return docs
-
-
-def _help(doc: str) -> str:
-    # Field docs are reST; --help is plain text, and argparse %-formats help strings.
-    return doc.replace("``", "").replace("%", "%%")
-
-
 def _add_config_flags(p: argparse.ArgumentParser, cls: type[FitConfig]) -> None:
     g = p.add_argument_group(f"{cls.__name__} (the method's hyperparameters)")
-    docs = field_docs(cls)
-    for f in dataclasses.fields(cls):
-        flag = "--" + f.name.replace("_", "-")
-        default, help_ = f.default, _help(docs.get(f.name, f.name.replace("_", " ")))
-        if isinstance(default, bool):
-            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_)
-        else:
-            # The field's range (e.g. epochs > 0) is checked here, as a usage error.
-            kind = argtype(cls.RANGES[f.name]) if f.name in cls.RANGES else type(default)
-            g.add_argument(flag, type=kind, default=default, help=help_)
+    add_field_flags(g, cls)  # help from the field docs, type= from cls.RANGES
 
 
 def build_parser(method_name: str = "causal") -> argparse.ArgumentParser:

@@ -4,8 +4,10 @@ Each config dataclass lists the kind of every numeric field in ``RANGES`` and ca
 :func:`check_config` in ``__post_init__``, so a bad value is refused when the config is
 made, before a run directory exists. (An epoch count of 0 would otherwise write an
 untrained checkpoint, and -3 a run directory that refuses every later valid run.)
-``python -m potentials.fit`` uses :func:`argtype` for its flags, so the same mistake
-on the command line is one argparse usage line.
+``python -m potentials.fit`` makes its flags with
+:func:`confounded_envs.config_fields.add_field_flags`, so the same mistake on the command
+line is one argparse usage line. The mechanism is :mod:`confounded_envs.config_fields`'s
+(the benchmark's configs use it too); this module names the fit configs' protocol.
 
 Example:
     >>> from potentials.causal import CausalConfig
@@ -17,37 +19,12 @@ Example:
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-from collections.abc import Callable
 from typing import Any, ClassVar, Protocol
 
-from confounded_envs.argparsing import (
-    finite_float,
-    fraction,
-    nonnegative_float,
-    nonnegative_int,
-    positive_float,
-    positive_int,
-    rate,
-    unit_interval,
-)
-from confounded_envs.errors import UserError, is_int, is_number
+from confounded_envs.config_fields import KINDS, argtype, check_config
 
 __all__ = ["KINDS", "FitConfig", "argtype", "check_config"]
-
-
-# kind -> (argparse type, what it means); the type also checks library values (as text).
-KINDS: dict[str, tuple[Callable[[str], Any], str]] = {
-    "positive_int": (positive_int, "an integer > 0"),
-    "nonnegative_int": (nonnegative_int, "an integer >= 0"),
-    "positive": (positive_float, "a finite number > 0"),
-    "nonnegative": (nonnegative_float, "a finite number >= 0"),
-    "finite": (finite_float, "a finite number"),
-    "unit": (unit_interval, "a number in [0, 1]"),
-    "rate": (rate, "a number in (0, 1]"),
-    "fraction": (fraction, "a number in [0, 1)"),
-}
 
 
 class FitConfig(Protocol):
@@ -55,34 +32,3 @@ class FitConfig(Protocol):
 
     RANGES: ClassVar[dict[str, str]]
     __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
-
-
-def argtype(kind: str) -> Callable[[str], Any]:
-    """The argparse ``type=`` of a field of this kind."""
-    return KINDS[kind][0]
-
-
-def _ok(kind: str, value: Any) -> bool:
-    # The type here (a string "5" would parse); the range (and finiteness) by the argtype.
-    if not (is_int(value) if kind.endswith("_int") else is_number(value)):
-        return False
-    try:
-        argtype(kind)(str(value))
-    except argparse.ArgumentTypeError:
-        return False
-    return True
-
-
-def check_config(cfg: Any) -> None:
-    """Raise :class:`UserError` naming every field of ``cfg`` outside its range.
-
-    ``cfg`` is a dataclass with ``RANGES: ClassVar[dict[str, str]]`` (field -> kind of
-    :data:`KINDS`); a field whose value is None (an optional setting) is not checked.
-    """
-    bad = []
-    for f in dataclasses.fields(cfg):
-        kind, value = cfg.RANGES.get(f.name), getattr(cfg, f.name)
-        if kind is not None and value is not None and not _ok(kind, value):
-            bad.append(f"{f.name} must be {KINDS[kind][1]}, got {value!r}")
-    if bad:
-        raise UserError(f"bad {type(cfg).__name__}: " + "; ".join(bad))

@@ -27,6 +27,7 @@ USER_FACING = [
     "confounded_envs/__init__.py",
     "confounded_envs/argparsing.py",
     "confounded_envs/checkpoints.py",
+    "confounded_envs/config_fields.py",
     "confounded_envs/errors.py",
     "confounded_envs/ids.py",
     "confounded_envs/masks.py",
@@ -80,8 +81,9 @@ BARE = ("ValueError", "TypeError")
 ALLOWED = {
     # Reached only with a test name that diagnose() has already checked against TESTS.
     ("potentials/diagnose.py", "_test_arrays", "ValueError"),
-    # Called only with the fit's own config classes; anything else is a bug in the fit.
-    ("potentials/fit.py", "field_docs", "TypeError"),
+    # Called only with the config classes of the fit and the benchmark; anything else is
+    # a bug in the caller.
+    ("confounded_envs/config_fields.py", "field_docs", "TypeError"),
 }
 
 
