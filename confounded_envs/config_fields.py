@@ -14,8 +14,20 @@ benchmark's ``SACConfig`` and ``RunConfig``):
   line differs (another flag name, choices, a switch).
 
 Example:
-    >>> argtype("rate")("0.5")
-    0.5
+    >>> import argparse
+    >>> from confounded_envs.benchmark.config import SACConfig
+    >>> p = argparse.ArgumentParser()
+    >>> flags = add_field_flags(p, SACConfig, flags={"batch_size": Flag("--batch")})
+    >>> flags["batch_size"], flags["q_lr"]
+    ('--batch', '--q-lr')
+    >>> p.parse_args(["--batch", "64"]).batch_size
+    64
+    >>> field_docs(SACConfig)["batch_size"]
+    'minibatch size'
+    >>> SACConfig(batch_size=0)
+    Traceback (most recent call last):
+    ...
+    confounded_envs.errors.UserError: bad SACConfig: batch_size must be an integer > 0, got 0
     >>> help_text("the ``gamma`` of  the fit, 100%")
     'the gamma of the fit, 100%%'
 """

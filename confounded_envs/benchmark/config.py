@@ -12,9 +12,10 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-from confounded_envs.errors import UserError
+from confounded_envs.config_fields import check_config
+from confounded_envs.errors import UserError, is_int
 from confounded_envs.registry import SHAPING_METHODS
 
 __all__ = [
@@ -137,6 +138,10 @@ def order_methods(methods: Iterable[str]) -> list[str]:
     return known + sorted(present - set(METHOD_ORDER))
 
 
+def _width(w: Any) -> bool:
+    return is_int(w) and w > 0
+
+
 @dataclass
 class SACConfig:
     """SB3 SAC settings; the defaults are the paper's "Online Hyper Parameters" table.
@@ -145,37 +150,75 @@ class SACConfig:
     counterpart: SB3 SAC updates the actor at every gradient step. The paper gives
     no replay size or warm-up; ``buffer_size`` and ``learning_starts`` are the
     CleanRL SAC defaults, whose learning rates and update intervals the table matches.
+    Each field's doc is its ``benchmark run`` flag's help; ``RANGES`` is checked when a
+    config is made (:mod:`confounded_envs.config_fields`).
     """
 
     policy_lr: float = 3e-4
+    """actor learning rate"""
     q_lr: float = 1e-3
+    """critic learning rate (SB3 has one; ``SplitLRSAC`` gives the critic optimizer its own)"""
     batch_size: int = 512
-    ent_coef: float = 0.2  # fixed alpha, not tuned
+    """minibatch size"""
+    ent_coef: float = 0.2
+    """entropy coefficient alpha, fixed (not tuned)"""
     gamma: float = 0.99
+    """SAC's discount"""
     tau: float = 0.005
+    """Polyak rate of the target critics"""
     train_freq: int = 1
+    """environment steps between updates"""
     gradient_steps: int = 1
+    """gradient steps per update"""
     target_update_interval: int = 1
+    """gradient steps between target updates"""
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    """hidden layer widths of actor and critic"""
     buffer_size: int = 1_000_000
+    """replay buffer size"""
     learning_starts: int = 5_000
+    """random warm-up steps before training (must be below the run's total steps)"""
     device: str = "auto"
-    # One actor update every k-th gradient step; None: the engine's default
-    # (DEFAULT_POLICY_FREQUENCY). SB3 supports only 1.
+    """torch device ('auto', 'cpu', 'cuda', 'cuda:1')"""
     policy_frequency: int | None = None
-    # 0: the plain MLP of net_arch; K > 0: K residual blocks of net_arch's single width
-    # (batched engine only; engines/batched/nets.py says what a block is).
+    """one actor update every k-th gradient step; ``None``: the engine's default
+    (``DEFAULT_POLICY_FREQUENCY``: 2 on batched, the paper's; sb3 supports only 1)"""
     residual_blocks: int = 0
+    """batched engine: K residual blocks of ``net_arch``'s single width instead of the
+    plain MLP (0; the paper's table lists 2; engines/batched/nets.py says what a block is)"""
+
+    RANGES: ClassVar[dict[str, str]] = {
+        **dict.fromkeys(["policy_lr", "q_lr"], "positive"),
+        "ent_coef": "nonnegative",
+        **dict.fromkeys(["gamma", "tau"], "rate"),  # 0 < gamma, tau <= 1
+        **dict.fromkeys(
+            ["batch_size", "train_freq", "gradient_steps", "target_update_interval"],
+            "positive_int",
+        ),
+        "buffer_size": "positive_int",
+        "learning_starts": "nonnegative_int",
+        "policy_frequency": "positive_int",
+        "residual_blocks": "nonnegative_int",
+    }
+    """the range of each numeric field (:mod:`confounded_envs.config_fields`)"""
 
     def __post_init__(self) -> None:
-        if self.policy_frequency is not None and self.policy_frequency < 1:
-            raise UserError(f"policy_frequency must be >= 1, got {self.policy_frequency}")
-        if self.residual_blocks < 0:
-            raise UserError(f"residual_blocks must be >= 0, got {self.residual_blocks}")
-        if self.residual_blocks and len(set(self.net_arch)) != 1:
+        check_config(self)
+        widths = self.net_arch
+        if not (isinstance(widths, (list, tuple)) and widths and all(_width(w) for w in widths)):
+            raise UserError(
+                f"bad SACConfig: net_arch must be a non-empty list of layer widths > 0 "
+                f"(e.g. [256, 256]), got {widths!r}"
+            )
+        if not (isinstance(self.device, str) and self.device):
+            raise UserError(
+                f"bad SACConfig: device must be a torch device name such as 'auto', 'cpu' "
+                f"or 'cuda', got {self.device!r}"
+            )
+        if self.residual_blocks and len(set(widths)) != 1:
             raise UserError(
                 f"--residual-blocks needs one hidden width (e.g. --net-arch 256), got "
-                f"{','.join(map(str, self.net_arch))}"
+                f"{','.join(map(str, widths))}"
             )
 
 
@@ -183,48 +226,64 @@ class SACConfig:
 class RunConfig:
     """One (env, method, seed) job of the protocol.
 
-    Attributes:
-        env_id: the confounded env ID (for ``method="full"`` its unmasked base task is trained).
-        method: one of :data:`ARMS`.
-        seed: training seed (SB3 seeds torch, numpy and the env with it).
-        total_steps: environment steps to train for.
-        eval_every: evaluate every this many steps (and at ``total_steps``).
-        eval_episodes: deterministic episodes per evaluation.
-        snapshot_every: save model + replay buffer every this many steps (and at the end).
-        frame_stack: observations stacked by the ``framestack`` baseline.
-        beta, gamma_pbrs: PBRS scale (``None``: the paper's value) and discount; an arm
-            of :data:`INVARIANT_ARMS` gets ``sac.gamma`` (any other value but the
-            default 1.0 is refused).
-        max_episode_steps: override the env's episode limit (tests, quick checks).
-        checkpoint_dir, registry: where the shaping potentials are found.
-        out: root of the results tree.
-        engine: ``"sb3"`` (one process a seed) or ``"batched"`` (seeds stacked in one process).
-        precision: ``"fp32"`` or ``"bf16"`` matmuls (batched engine; falls back to fp32
-            on a CPU without native bf16, recorded in config.json).
-        keep_buffers: keep a finished run's replay buffer (deleted by default).
-        tensorboard_log: also log to TensorBoard, one run per run folder under this
-            directory (``None``: CSV only).
+    Each field's doc is its ``benchmark run`` flag's help (where it has one); ``RANGES``
+    is checked when a config is made (:mod:`confounded_envs.config_fields`).
     """
 
     env_id: str
+    """the confounded env ID (for method 'full' its unmasked base task is trained)"""
     method: str
+    """the arm, one of ``ARMS``"""
     seed: int
+    """training seed, in [0, 2**31) (SB3 seeds torch, numpy and the env with it)"""
     total_steps: int = 1_000_000
+    """env steps per run"""
     eval_every: int = 5_000
+    """evaluate every this many steps (and at the last step)"""
     eval_episodes: int = 10
+    """deterministic episodes per evaluation"""
     snapshot_every: int = 50_000
+    """save model + replay buffer every this many steps (and at the end)"""
     frame_stack: int = 4
+    """k, the observations stacked by the framestack baseline"""
     beta: float | None = None
+    """PBRS scale; ``None``: the paper's per task"""
     gamma_pbrs: float = 1.0
+    """PBRS discount of the potential (default 1.0); an arm of ``INVARIANT_ARMS``
+    (causal-invariant) gets SAC's gamma instead, and any other value is refused"""
     max_episode_steps: int | None = None
+    """shorter episodes, for tests and quick checks; ``None``: the env's limit"""
     checkpoint_dir: str | None = None
+    """potentials as DIR/<env_id>/<method>.safetensors; ``None``: the registries"""
     registry: str | None = None
+    """a user checkpoint registry file (where the potentials are found)"""
     out: str = "runs/bench"
+    """root of the results tree"""
     sac: SACConfig = field(default_factory=SACConfig)
+    """the SAC hyperparameters"""
     engine: str = "sb3"
+    """who trains SAC: sb3 (a process a seed) or batched (the seeds of an env stacked
+    in one process)"""
     precision: str = "fp32"
+    """batched: bf16 matmuls with fp32 master weights (fp32 where the CPU lacks bf16;
+    what was applied is recorded in config.json)"""
     keep_buffers: bool = False
+    """keep a finished run's replay buffer (deleted by default; extending a run needs it)"""
     tensorboard_log: str | None = None
+    """also log to TensorBoard: one run per run folder under this directory (eval and
+    training returns, the shaping term, SAC's losses; needs the tensorboard package);
+    ``None``: CSV only"""
+
+    RANGES: ClassVar[dict[str, str]] = {
+        **dict.fromkeys(
+            ["total_steps", "eval_every", "eval_episodes", "snapshot_every", "frame_stack"],
+            "positive_int",
+        ),
+        "max_episode_steps": "positive_int",
+        "beta": "finite",
+        "gamma_pbrs": "unit",
+    }
+    """the range of each numeric field but ``seed`` (:mod:`confounded_envs.config_fields`)"""
 
     # Fields a rerun may change without invalidating the saved run: a larger budget
     # continues it, snapshot cadence and paths only say where/how often to save. The
@@ -240,10 +299,8 @@ class RunConfig:
         self._check_engine()
         self._invariant_gamma()
         if not 0 <= self.seed < MAX_TRAIN_SEED:
-            raise UserError(f"seed must be in [0, 2**31), got {self.seed}")
-        for name in ("total_steps", "eval_every", "eval_episodes", "snapshot_every"):
-            if getattr(self, name) <= 0:
-                raise UserError(f"{name} must be positive, got {getattr(self, name)}")
+            raise UserError(f"bad RunConfig: seed must be in [0, 2**31), got {self.seed!r}")
+        check_config(self)
 
     def _check_engine(self) -> None:
         if self.engine not in ENGINES:
