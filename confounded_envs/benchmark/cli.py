@@ -34,6 +34,7 @@ from confounded_envs.benchmark.config import (
     INVARIANT_ARMS,
     PRECISIONS,
     SB3_ONLY_ARMS,
+    RunConfig,
     SACConfig,
     check_arm,
     parse_list,
@@ -414,12 +415,12 @@ def engines_for(engine: str, methods: list[str]) -> dict[str, list[str]]:
     return {k: v for k, v in (("batched", batched), ("sb3", sb3)) if v}
 
 
-def _plan(args: argparse.Namespace, engine: str, methods: list[str], sac: Any) -> list[Any]:
+def _plan(args: argparse.Namespace, engine: str, methods: list[str], sac: SACConfig) -> list[Any]:
     plan = _import("plan")
-    return plan.plan_jobs(
-        parse_list(args.env),
-        methods,
-        args.seeds,
+    template = RunConfig(
+        env_id="",
+        method="none",
+        seed=0,  # placeholders: plan_jobs gives each job its own
         total_steps=args.steps,
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
@@ -437,6 +438,7 @@ def _plan(args: argparse.Namespace, engine: str, methods: list[str], sac: Any) -
         keep_buffers=args.keep_buffers,
         tensorboard_log=args.tensorboard_log,
     )
+    return plan.plan_jobs(parse_list(args.env), methods, args.seeds, template)
 
 
 def _cmd_summarize(args: argparse.Namespace) -> int:

@@ -77,23 +77,53 @@ def _warn_no_training(cfg: RunConfig) -> None:
         )
 
 
+# The settings that name a path: made absolute, as worker processes and Ray tasks need
+# not share this process's working directory.
+_PATHS = ("out", "checkpoint_dir", "registry", "tensorboard_log")
+
+
 def plan_jobs(
-    envs: Iterable[str], methods: Iterable[str], seeds: Iterable[int], **settings: Any
+    envs: Iterable[str],
+    methods: Iterable[str],
+    seeds: Iterable[int],
+    template: RunConfig | None = None,
+    **settings: Any,
 ) -> list[RunConfig]:
-    """One :class:`RunConfig` per (env, method, seed), ``settings`` shared by all.
+    """One :class:`RunConfig` per (env, method, seed): ``template`` with that env,
+    method and seed (the template's own are placeholders; default: ``RunConfig``'s
+    defaults).
 
     ``full`` trains on the base task, so masks of one task share their full runs:
     the duplicates are dropped. Paths are made absolute: worker processes and Ray
     tasks need not share this process's working directory. Warns when the SAC
     warm-up (``learning_starts``) covers the whole budget: such jobs never train.
 
+    Example:
+        ``plan_jobs(["ConfoundedHopper-v5-mask2"], ["none", "causal"], [0, 1],
+        RunConfig("", "none", 0, total_steps=50_000, out="runs/quick"))``
+
+    ``settings`` (deprecated, for one release): ``RunConfig`` fields as keywords, the
+    old untyped form, applied over the template.
+
     Raises:
         UserError: an unknown method, or an env ID the method cannot train on.
     """
-    for name in ("out", "checkpoint_dir", "registry", "tensorboard_log"):
-        if settings.get(name) is not None:
-            settings[name] = str(Path(settings[name]).expanduser().resolve())
-    template = RunConfig(env_id="", method="none", seed=0, **settings)
+    base = template if template is not None else RunConfig(env_id="", method="none", seed=0)
+    if settings:
+        warnings.warn(
+            "plan_jobs(envs, methods, seeds, **settings) is deprecated; pass the shared "
+            "settings as a RunConfig: plan_jobs(envs, methods, seeds, "
+            "RunConfig('', 'none', 0, **settings))",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        base = replace(base, **settings)
+    absolute: dict[str, Any] = {
+        k: str(Path(v).expanduser().resolve())
+        for k in _PATHS
+        if (v := getattr(base, k)) is not None
+    }
+    base = replace(base, **absolute)
     methods, seeds = [check_arm(m) for m in methods], list(seeds)
     jobs, seen = [], set()
     for env_id in envs:
@@ -103,8 +133,8 @@ def plan_jobs(
                 key = (env_key(env_id, method), method, seed)
                 if key not in seen:
                     seen.add(key)
-                    jobs.append(replace(template, env_id=env_id, method=method, seed=seed))
-    _warn_no_training(template)
+                    jobs.append(replace(base, env_id=env_id, method=method, seed=seed))
+    _warn_no_training(base)
     return jobs
 
 

@@ -452,12 +452,12 @@ def test_missing_potential_is_one_line_with_the_fit_command(tmp_path, where):
 def test_an_id_with_a_malformed_mask_suffix_is_not_a_confounded_id(env_id, tmp_path):
     """``parse_confounded_id`` answers None for it (its contract), so the benchmark
     says "unknown env" instead of a ValueError traceback from the suffix parser."""
-    from confounded_envs.benchmark import plan_jobs
+    from confounded_envs.benchmark import RunConfig, plan_jobs
     from confounded_envs.ids import parse_confounded_id
 
     assert parse_confounded_id(env_id) is None
     with pytest.raises(UserError, match=f"unknown env '{env_id}'"):
-        plan_jobs([env_id], ["none"], [0], out=tmp_path)
+        plan_jobs([env_id], ["none"], [0], RunConfig("", "none", 0, out=tmp_path))
 
 
 def test_register_confounded_refuses_a_zero_step_limit():

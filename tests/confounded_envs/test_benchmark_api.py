@@ -126,14 +126,37 @@ def test_result_writer_format_and_truncate(tmp_path):
 
 
 def test_plan_dedupes_full_runs_across_masks(tmp_path):
-    jobs = plan_jobs([ENV, "ConfoundedHopper-v5-mask1"], ["none", "full"], [0, 1], out=tmp_path)
+    jobs = plan_jobs(
+        [ENV, "ConfoundedHopper-v5-mask1"],
+        ["none", "full"],
+        [0, 1],
+        RunConfig("", "none", 0, out=tmp_path),
+    )
     assert len(jobs) == 2 * 2 + 2
     assert all(j.out == str(tmp_path.resolve()) for j in jobs)
     with pytest.raises(ValueError, match="unknown method"):
         plan_jobs([ENV], ["recurrent"], [0])
 
 
+def test_plan_jobs_takes_a_run_config_template(tmp_path):
+    template = RunConfig(
+        "", "none", 0, total_steps=300, out=str(tmp_path), sac=SACConfig(q_lr=1e-4)
+    )
+    jobs = plan_jobs([ENV], ["none", "causal"], [3], template)
+    assert [(j.env_id, j.method, j.seed) for j in jobs] == [(ENV, "none", 3), (ENV, "causal", 3)]
+    assert {(j.total_steps, j.sac.q_lr, j.out) for j in jobs} == {(300, 1e-4, str(tmp_path))}
+    assert template.seed == 0  # the template is not changed
+
+
+def test_plan_jobs_keyword_settings_still_work_with_a_deprecation_warning(tmp_path):
+    with pytest.warns(DeprecationWarning, match="pass the shared settings as a RunConfig"):
+        old = plan_jobs([ENV], ["none"], [0, 1], total_steps=300, out=tmp_path)
+    assert old == plan_jobs(
+        [ENV], ["none"], [0, 1], RunConfig("", "none", 0, total_steps=300, out=tmp_path)
+    )
+
+
 def test_preflight_names_the_fit_command_for_a_missing_potential(tmp_path):
-    jobs = plan_jobs([ENV], ["cql"], [0], checkpoint_dir=tmp_path)
+    jobs = plan_jobs([ENV], ["cql"], [0], RunConfig("", "none", 0, checkpoint_dir=tmp_path))
     with pytest.raises(ValueError, match="potentials.fit"):
         preflight(jobs)

@@ -128,12 +128,12 @@ def test_the_real_entry_point_prints_no_traceback(tmp_path):
 # -- env IDs and arms ---------------------------------------------------------------------
 def test_a_base_task_is_refused_for_every_method_but_full(tmp_path):
     with pytest.raises(UserError, match="ConfoundedHopper-v5-mask2") as e:
-        plan_jobs(["Hopper-v5"], ["none"], [0], out=tmp_path)
+        plan_jobs(["Hopper-v5"], ["none"], [0], RunConfig("", "none", 0, out=tmp_path))
     assert "only 'full'" in str(e.value)
-    (job,) = plan_jobs(["Hopper-v5"], ["full"], [0], out=tmp_path)
+    (job,) = plan_jobs(["Hopper-v5"], ["full"], [0], RunConfig("", "none", 0, out=tmp_path))
     assert job.env_id == "Hopper-v5"
     with pytest.raises(UserError, match="unknown env 'NoSuchTask-v0'"):
-        plan_jobs(["NoSuchTask-v0"], ["full"], [0], out=tmp_path)
+        plan_jobs(["NoSuchTask-v0"], ["full"], [0], RunConfig("", "none", 0, out=tmp_path))
 
 
 @pytest.mark.parametrize(
@@ -166,7 +166,9 @@ def test_invariant_arm_takes_sacs_gamma_and_refuses_another(tmp_path):
     from confounded_envs.benchmark.config import SACConfig
     from confounded_envs.wrappers import PotentialShapedReward
 
-    (job,) = plan_jobs([ENV], ["causal-invariant"], [0], out=tmp_path, gamma_pbrs=1.0)
+    (job,) = plan_jobs(
+        [ENV], ["causal-invariant"], [0], RunConfig("", "none", 0, out=tmp_path, gamma_pbrs=1.0)
+    )
     assert job.gamma_pbrs == 0.99
     cfg = RunConfig(ENV, "causal-invariant", 0, sac=SACConfig(gamma=0.95))
     assert cfg.gamma_pbrs == 0.95
@@ -186,7 +188,12 @@ def test_preflight_builds_each_train_env_once(monkeypatch, tmp_path):
             pass
 
     monkeypatch.setattr(plan, "make_train_env", lambda cfg: built.append(cfg) or Env())
-    jobs = plan_jobs([ENV], ["none", "framestack"], [0, 1, 2], frame_stack=3, out=tmp_path)
+    jobs = plan_jobs(
+        [ENV],
+        ["none", "framestack"],
+        [0, 1, 2],
+        RunConfig("", "none", 0, frame_stack=3, out=tmp_path),
+    )
     preflight(jobs)
     assert [(c.method, c.frame_stack) for c in built] == [("none", 3), ("framestack", 3)]
 
@@ -194,7 +201,7 @@ def test_preflight_builds_each_train_env_once(monkeypatch, tmp_path):
 # -- warnings -----------------------------------------------------------------------------
 def test_a_warm_up_that_covers_the_budget_is_warned_about(capsys, no_training, tmp_path):
     with pytest.warns(UserWarning, match="--learning-starts 5000 >= --steps 3000.*never trains"):
-        plan_jobs([ENV], ["none"], [0], total_steps=3000, out=tmp_path)
+        plan_jobs([ENV], ["none"], [0], RunConfig("", "none", 0, total_steps=3000, out=tmp_path))
     assert main(_run("--steps", "3000", "--out", str(tmp_path))) == 0
     err = capsys.readouterr().err.splitlines()
     assert err == [
@@ -296,6 +303,8 @@ def test_every_flag_has_help_and_defaults_show_only_where_there_is_one(command):
 def test_a_task_sac_cannot_train_is_a_user_error_before_training(env_id, says, tmp_path):
     """SAC needs Box observations and actions: one error naming the space, not an
     AssertionError traceback from the env wrapper or from SB3 in every job."""
-    (job,) = plan_jobs([env_id], ["full"], [0], out=tmp_path, total_steps=10)
+    (job,) = plan_jobs(
+        [env_id], ["full"], [0], RunConfig("", "none", 0, out=tmp_path, total_steps=10)
+    )
     with pytest.raises(UserError, match=rf"{re.escape(says)}.*SAC"):
         preflight([job])

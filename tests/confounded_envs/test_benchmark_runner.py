@@ -199,7 +199,9 @@ def test_ray_executor(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        jobs = plan_jobs([ENV], ["none", "full"], [0], out=tmp_path, **TINY)
+        jobs = plan_jobs(
+            [ENV], ["none", "full"], [0], RunConfig("", "none", 0, out=tmp_path, **TINY)
+        )
         results = run_jobs(jobs, executor="ray", progress=False)
     finally:
         ray.shutdown()
