@@ -14,19 +14,15 @@ import json
 import sys
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import fields, replace
 from types import ModuleType
 from typing import Any
 
 from confounded_envs.argparsing import (
     DefaultsHelpFormatter,
     OneLineErrorParser,
-    finite_float,
-    nonnegative_int,
     open_unit_interval,
-    positive_float,
     positive_int,
-    unit_interval,
 )
 from confounded_envs.benchmark.config import (
     ARMS,
@@ -41,6 +37,7 @@ from confounded_envs.benchmark.config import (
     parse_seeds,
 )
 from confounded_envs.benchmark.engines import MAX_SEEDS_PER_PROCESS
+from confounded_envs.config_fields import Flag, add_field_flags
 from confounded_envs.errors import UserError, run_cli
 
 # The default engine of `benchmark run`: sb3 until the learning check passes; its plan
@@ -112,6 +109,42 @@ def _steps(value: str) -> tuple[int, ...]:
     return steps
 
 
+# `run`'s flags of RunConfig's and SACConfig's fields (config_fields.add_field_flags):
+# a field has a flag --its-name, its help the field's doc, its type= from the class's
+# RANGES, unless it is listed here (so a new field with a doc is a new flag, and only
+# that). No flag: the job's own env, method and seed (--env, --shaping, --seeds make
+# them) and the SAC settings fixed to the paper's.
+_RUN_NO_FLAG = ("env_id", "method", "seed", "sac")
+_SAC_NO_FLAG = (
+    "ent_coef",
+    "gamma",
+    "tau",
+    "train_freq",
+    "gradient_steps",
+    "target_update_interval",
+)
+_RUN_DEFAULTS = {f.name: f.default for f in fields(RunConfig)}
+_RUN_FLAGS = {
+    "total_steps": Flag("--steps"),
+    # None: not given (refused with an invariant arm, which sets it), then the default.
+    "gamma_pbrs": Flag(default=None, more=f" (default: {_RUN_DEFAULTS['gamma_pbrs']})"),
+    "engine": Flag(
+        choices=("auto", *ENGINES),
+        default=DEFAULT_ENGINE,
+        more="; or auto: batched, and sb3 for framestack (docs/benchmark.md, Engines)",
+    ),
+    "precision": Flag(choices=PRECISIONS),
+    "keep_buffers": Flag(action="store_true"),
+    "tensorboard_log": Flag(metavar="DIR"),
+}
+_SAC_FLAGS = {
+    "net_arch": Flag(
+        type=_type(_net_arch), default=",".join(map(str, _D.net_arch)), more=", comma-separated"
+    ),
+    "device": Flag(type=_type(_device)),
+}
+
+
 def _add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "run",
@@ -141,47 +174,11 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         default="5",
         help="a count (5: seeds 0-4) or a comma list of seeds",
     )
-    p.add_argument("--steps", type=positive_int, default=1_000_000, help="env steps per run")
-    p.add_argument("--out", default="runs/bench", help="root of the results tree")
-    p.add_argument(
-        "--eval-every", type=positive_int, default=5_000, help="evaluate every this many steps"
-    )
-    p.add_argument(
-        "--eval-episodes",
-        type=positive_int,
-        default=10,
-        help="deterministic episodes per evaluation",
-    )
-    p.add_argument(
-        "--snapshot-every",
-        type=positive_int,
-        default=50_000,
-        help="save model + replay buffer every this many steps (and at the end)",
-    )
-    p.add_argument(
-        "--engine",
-        choices=("auto", *ENGINES),
-        default=DEFAULT_ENGINE,
-        help="who trains SAC: sb3 (a process a seed), batched (the seeds of an env "
-        "stacked in one process), or auto: batched, and sb3 for framestack "
-        "(docs/benchmark.md, Engines)",
-    )
     p.add_argument(
         "--seeds-per-process",
         type=positive_int,
         default=MAX_SEEDS_PER_PROCESS,
         help="batched engine: at most this many seeds in one process",
-    )
-    p.add_argument(
-        "--keep-buffers",
-        action="store_true",
-        help="keep a finished run's replay buffer (deleted by default; extending a run needs it)",
-    )
-    p.add_argument(
-        "--tensorboard-log",
-        metavar="DIR",
-        help="also log to TensorBoard: one run per run folder under DIR (eval and training "
-        "returns, the shaping term, SAC's losses); needs the tensorboard package",
     )
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="where jobs run")
     p.add_argument(
@@ -195,79 +192,15 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-preflight", action="store_true", help="skip building every env once before training"
     )
-    g = p.add_argument_group("environment")
-    g.add_argument(
-        "--beta", type=finite_float, default=None, help="PBRS scale (default: the paper's per task)"
-    )
-    g.add_argument(
-        "--gamma-pbrs",
-        type=unit_interval,
-        default=None,
-        help="PBRS discount of the potential; refused with causal-invariant, whose discount "
-        "is SAC's gamma (default: 1.0)",
-    )
-    g.add_argument(
-        "--frame-stack", type=positive_int, default=4, help="k of the framestack baseline"
-    )
-    g.add_argument(
-        "--max-episode-steps",
-        type=positive_int,
-        default=None,
-        help="shorter episodes, for quick checks (default: the env's limit)",
-    )
-    g.add_argument(
-        "--checkpoint-dir",
-        default=None,
-        help="potentials as DIR/<env_id>/<method>.safetensors (default: the registries)",
-    )
-    g.add_argument("--registry", default=None, help="a user checkpoint registry file")
-    s = p.add_argument_group("SAC (defaults: the paper's online hyperparameters)")
-    s.add_argument("--batch-size", type=positive_int, default=_D.batch_size, help="minibatch size")
-    s.add_argument(
-        "--policy-lr", type=positive_float, default=_D.policy_lr, help="actor learning rate"
-    )
-    s.add_argument("--q-lr", type=positive_float, default=_D.q_lr, help="critic learning rate")
-    s.add_argument(
-        "--learning-starts",
-        type=nonnegative_int,
-        default=_D.learning_starts,
-        help="random warm-up steps before training (must be below --steps)",
-    )
-    s.add_argument(
-        "--buffer-size", type=positive_int, default=_D.buffer_size, help="replay buffer size"
-    )
-    s.add_argument(
-        "--net-arch",
-        type=_type(_net_arch),
-        default=",".join(map(str, _D.net_arch)),
-        help="hidden layer widths of actor and critic, comma-separated",
-    )
-    s.add_argument(
-        "--device",
-        type=_type(_device),
-        default=_D.device,
-        help="torch device ('auto', 'cpu', 'cuda', 'cuda:1')",
-    )
-    s.add_argument(
-        "--policy-frequency",
-        type=positive_int,
-        default=None,
-        help="one actor update every k-th gradient step (default: 2 on batched, the "
-        "paper's; sb3 supports only 1)",
-    )
-    s.add_argument(
-        "--residual-blocks",
-        type=nonnegative_int,
-        default=0,
-        help="batched: K residual blocks of --net-arch's width instead of the plain MLP "
-        "(the paper's table lists 2)",
-    )
-    s.add_argument(
-        "--precision",
-        choices=PRECISIONS,
-        default="fp32",
-        help="batched: bf16 matmuls with fp32 master weights (fp32 where the CPU lacks bf16)",
-    )
+    g = p.add_argument_group("run settings (RunConfig)")
+    add_field_flags(g, RunConfig, skip=_RUN_NO_FLAG, flags=_RUN_FLAGS)
+    s = p.add_argument_group("SAC (SACConfig; defaults: the paper's online hyperparameters)")
+    add_field_flags(s, SACConfig, skip=_SAC_NO_FLAG, flags=_SAC_FLAGS)
+
+
+def _config_args(cls: type, args: argparse.Namespace, skip: Sequence[str]) -> dict[str, Any]:
+    """The fields of ``cls`` that ``run`` has flags for, as parsed."""
+    return {f.name: getattr(args, f.name) for f in fields(cls) if f.name not in skip}
 
 
 def _add_summarize(sub: argparse._SubParsersAction) -> None:
@@ -369,17 +302,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     plan = _import("plan")
     if args.executor == "ray":
         _require("ray", executors.RAY_MISSING)
-    sac = SACConfig(
-        policy_lr=args.policy_lr,
-        q_lr=args.q_lr,
-        batch_size=args.batch_size,
-        learning_starts=args.learning_starts,
-        buffer_size=args.buffer_size,
-        net_arch=args.net_arch,
-        device=args.device,
-        policy_frequency=args.policy_frequency,
-        residual_blocks=args.residual_blocks,
-    )
+    sac = SACConfig(**_config_args(SACConfig, args, _SAC_NO_FLAG))
     methods = [m for group in args.methods or [["none"]] for m in group]
     _check_gamma_pbrs(args.gamma_pbrs, methods)
     jobs = []
@@ -417,27 +340,11 @@ def engines_for(engine: str, methods: list[str]) -> dict[str, list[str]]:
 
 def _plan(args: argparse.Namespace, engine: str, methods: list[str], sac: SACConfig) -> list[Any]:
     plan = _import("plan")
-    template = RunConfig(
-        env_id="",
-        method="none",
-        seed=0,  # placeholders: plan_jobs gives each job its own
-        total_steps=args.steps,
-        eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes,
-        snapshot_every=args.snapshot_every,
-        frame_stack=args.frame_stack,
-        beta=args.beta,
-        gamma_pbrs=1.0 if args.gamma_pbrs is None else args.gamma_pbrs,
-        max_episode_steps=args.max_episode_steps,
-        checkpoint_dir=args.checkpoint_dir,
-        registry=args.registry,
-        out=args.out,
-        sac=sac,
-        engine=engine,
-        precision=args.precision,
-        keep_buffers=args.keep_buffers,
-        tensorboard_log=args.tensorboard_log,
-    )
+    settings = _config_args(RunConfig, args, _RUN_NO_FLAG)
+    if settings["gamma_pbrs"] is None:
+        settings["gamma_pbrs"] = _RUN_DEFAULTS["gamma_pbrs"]
+    settings.update(engine=engine, sac=sac)
+    template = RunConfig(env_id="", method="none", seed=0, **settings)  # plan_jobs sets these
     return plan.plan_jobs(parse_list(args.env), methods, args.seeds, template)
 
 

@@ -181,11 +181,11 @@ class SACConfig:
     device: str = "auto"
     """torch device ('auto', 'cpu', 'cuda', 'cuda:1')"""
     policy_frequency: int | None = None
-    """one actor update every k-th gradient step; ``None``: the engine's default
-    (``DEFAULT_POLICY_FREQUENCY``: 2 on batched, the paper's; sb3 supports only 1)"""
+    """one actor update every k-th gradient step (default: the engine's,
+    ``DEFAULT_POLICY_FREQUENCY``: 2 on batched, the paper's; sb3 supports only 1)"""
     residual_blocks: int = 0
-    """batched engine: K residual blocks of ``net_arch``'s single width instead of the
-    plain MLP (0; the paper's table lists 2; engines/batched/nets.py says what a block is)"""
+    """batched: K residual blocks of ``net_arch``'s one width instead of the plain MLP
+    (the paper's table lists 2; engines/batched/nets.py says what a block is)"""
 
     RANGES: ClassVar[dict[str, str]] = {
         **dict.fromkeys(["policy_lr", "q_lr"], "positive"),
@@ -247,14 +247,14 @@ class RunConfig:
     frame_stack: int = 4
     """k, the observations stacked by the framestack baseline"""
     beta: float | None = None
-    """PBRS scale; ``None``: the paper's per task"""
+    """PBRS scale (default: the paper's per task)"""
     gamma_pbrs: float = 1.0
-    """PBRS discount of the potential (default 1.0); an arm of ``INVARIANT_ARMS``
-    (causal-invariant) gets SAC's gamma instead, and any other value is refused"""
+    """PBRS discount of the potential; an arm of ``INVARIANT_ARMS`` (causal-invariant)
+    gets SAC's gamma instead, and any other value is refused"""
     max_episode_steps: int | None = None
-    """shorter episodes, for tests and quick checks; ``None``: the env's limit"""
+    """shorter episodes, for tests and quick checks (default: the env's limit)"""
     checkpoint_dir: str | None = None
-    """potentials as DIR/<env_id>/<method>.safetensors; ``None``: the registries"""
+    """potentials as DIR/<env_id>/<method>.safetensors (default: the registries)"""
     registry: str | None = None
     """a user checkpoint registry file (where the potentials are found)"""
     out: str = "runs/bench"
@@ -271,8 +271,8 @@ class RunConfig:
     """keep a finished run's replay buffer (deleted by default; extending a run needs it)"""
     tensorboard_log: str | None = None
     """also log to TensorBoard: one run per run folder under this directory (eval and
-    training returns, the shaping term, SAC's losses; needs the tensorboard package);
-    ``None``: CSV only"""
+    training returns, the shaping term, SAC's losses; needs the tensorboard package;
+    default: CSV only)"""
 
     RANGES: ClassVar[dict[str, str]] = {
         **dict.fromkeys(

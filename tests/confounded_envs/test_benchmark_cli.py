@@ -293,6 +293,50 @@ def test_every_flag_has_help_and_defaults_show_only_where_there_is_one(command):
         assert "(default: 0.95)" in flat and "(default: 10)" in flat
 
 
+def test_run_flags_are_the_config_fields_with_their_docs_as_help():
+    """Each RunConfig/SACConfig field with a flag shows its doc as help and takes its
+    range's type; the fields without one are the listed few."""
+    from dataclasses import fields
+
+    from confounded_envs.benchmark import cli
+    from confounded_envs.benchmark.config import SACConfig
+    from confounded_envs.config_fields import argtype, field_docs, help_text
+
+    by_dest = {a.dest: a for a in _subparsers()["run"]._actions}
+    for cls, skip in ((RunConfig, cli._RUN_NO_FLAG), (SACConfig, cli._SAC_NO_FLAG)):
+        docs = field_docs(cls)
+        for f in fields(cls):
+            if f.name in skip:
+                assert f.name not in by_dest
+                continue
+            action = by_dest[f.name]
+            assert action.help and action.help.startswith(help_text(docs[f.name])), f.name
+            if f.name in cls.RANGES:
+                assert action.type is argtype(cls.RANGES[f.name]), f.name
+    assert by_dest["total_steps"].option_strings == ["--steps"]
+    assert by_dest["net_arch"].option_strings == ["--net-arch"]
+
+
+def test_run_defaults_are_the_configs_defaults(no_training, tmp_path, monkeypatch):
+    from confounded_envs.benchmark.config import SACConfig
+
+    monkeypatch.chdir(tmp_path)
+    assert main(_run("--seeds", "1")) == 0
+    out = str((tmp_path / "runs" / "bench").resolve())
+    assert no_training == [[RunConfig(ENV, "none", 0, out=out)]]
+    no_training.clear()
+    flags = ["--steps", "300", "--eval-every", "100", "--net-arch", "64,64", "--q-lr", "1e-4"]
+    flags += ["--engine", "batched", "--precision", "bf16", "--policy-frequency", "3"]
+    flags += ["--gamma-pbrs", "0.9", "--keep-buffers", "--tensorboard-log", "tb", "--seeds", "1"]
+    monkeypatch.setattr("confounded_envs.benchmark.tensorboard.check_log_dir", lambda d: None)
+    assert main(_run(*flags)) == 0
+    sac = SACConfig(net_arch=[64, 64], q_lr=1e-4, policy_frequency=3)
+    want = RunConfig(ENV, "none", 0, total_steps=300, eval_every=100, gamma_pbrs=0.9, out=out,
+                     sac=sac, engine="batched", precision="bf16", keep_buffers=True,
+                     tensorboard_log=str((tmp_path / "tb").resolve()))  # fmt: skip
+    assert no_training == [[want]]
+
+
 @pytest.mark.parametrize(
     ("env_id", "says"),
     [
