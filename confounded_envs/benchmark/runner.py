@@ -44,7 +44,13 @@ if TYPE_CHECKING:
 
     from confounded_envs.benchmark.tensorboard import TensorBoardLog
 
-__all__ = ["JobResult", "JobContext", "prepare_job", "check_compatible", "versions"]
+__all__ = ["JobResult", "JobContext", "prepare_job", "check_compatible", "run_dir_of", "versions"]
+
+
+def run_dir_of(cfg: RunConfig) -> Path:
+    """The run folder of job ``cfg``: ``OUT/<env key>/<method>/seed<k>`` (for ``full`` the
+    env key is the base task, :func:`~confounded_envs.benchmark.envs.env_key`)."""
+    return run_dir(cfg.out, env_key(cfg.env_id, cfg.method), cfg.method, cfg.seed)
 
 
 @dataclass
@@ -64,8 +70,7 @@ class JobResult:
     @classmethod
     def of(cls, cfg: RunConfig, status: str, **kw: Any) -> JobResult:
         key = env_key(cfg.env_id, cfg.method)
-        return cls(key, cfg.method, cfg.seed, str(run_dir(cfg.out, key, cfg.method, cfg.seed)),
-                   status, **kw)  # fmt: skip
+        return cls(key, cfg.method, cfg.seed, str(run_dir_of(cfg)), status, **kw)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -197,7 +202,7 @@ def prepare_job(
     marker of a run that continues to a larger budget.
     """
     key = env_key(cfg.env_id, cfg.method)
-    directory = run_dir(cfg.out, key, cfg.method, cfg.seed)
+    directory = run_dir_of(cfg)
     done = read_done(directory)
     if done and done["timesteps"] >= cfg.total_steps:
         return JobResult.of(cfg, "skipped", timesteps=done["timesteps"])

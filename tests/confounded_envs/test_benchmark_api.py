@@ -156,6 +156,17 @@ def test_plan_jobs_keyword_settings_still_work_with_a_deprecation_warning(tmp_pa
     )
 
 
+def test_a_jobs_run_folder_has_one_owner(tmp_path):
+    from confounded_envs.benchmark.runner import JobResult, run_dir_of
+
+    full = RunConfig(ENV, "full", 2, out=str(tmp_path))
+    assert run_dir_of(full) == tmp_path / "Hopper-v5" / "full" / "seed2"  # the base task's
+    masked = RunConfig(ENV, "causal", 0, out=str(tmp_path))
+    assert run_dir_of(masked) == tmp_path / ENV / "causal" / "seed0"
+    for cfg in (full, masked):
+        assert JobResult.of(cfg, "skipped").run_dir == str(run_dir_of(cfg))
+
+
 def test_preflight_names_the_fit_command_for_a_missing_potential(tmp_path):
     jobs = plan_jobs([ENV], ["cql"], [0], RunConfig("", "none", 0, checkpoint_dir=tmp_path))
     with pytest.raises(ValueError, match="potentials.fit"):

@@ -18,9 +18,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from confounded_envs.benchmark.config import RunConfig, order_methods
-from confounded_envs.benchmark.envs import env_key
-from confounded_envs.benchmark.results import run_dir
-from confounded_envs.benchmark.runner import JobContext, JobResult, prepare_job
+from confounded_envs.benchmark.runner import JobContext, JobResult, prepare_job, run_dir_of
 from confounded_envs.benchmark.snapshots import find_snapshot, snapshot_step
 
 __all__ = ["Unit", "make_units", "run_unit", "run_job", "MAX_SEEDS_PER_PROCESS"]
@@ -33,8 +31,7 @@ _FULL_SIZED = ("full",)
 
 
 def _resume_step(cfg: RunConfig) -> int:
-    key = env_key(cfg.env_id, cfg.method)
-    return snapshot_step(find_snapshot(run_dir(cfg.out, key, cfg.method, cfg.seed)))
+    return snapshot_step(find_snapshot(run_dir_of(cfg)))
 
 
 def _group_key(cfg: RunConfig) -> str:
