@@ -13,8 +13,8 @@ bug), and those must keep their traceback rather than read as "disk full".
 Example:
     >>> with disk_full_is_user_error(path, cleanup=[tmp]):  # doctest: +SKIP
     ...     torch.save(state, tmp)
-    >>> with replaced_via(path, path.with_suffix(".tmp")) as tmp:  # doctest: +SKIP
-    ...     tmp.write_text(text)  # path is replaced whole, or not at all
+
+Write-then-rename with this message around it is :mod:`potentials.atomic`'s.
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ import re
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
-from confounded_envs.atomic import replaced_via as atomic_replaced_via
 from confounded_envs.errors import UserError
 
-__all__ = ["DiskFullError", "is_disk_full", "disk_full_is_user_error", "replaced_via"]
+__all__ = ["DiskFullError", "is_disk_full", "disk_full_is_user_error"]
 
 # How each writer words ENOSPC when it does not raise an OSError with errno 28.
 _MARKERS: tuple[str | re.Pattern[str], ...] = (
@@ -75,11 +75,18 @@ def disk_full_is_user_error(path: str | Path, cleanup: Iterable[str | Path] = ()
         ) from e
 
 
-@contextmanager
-def replaced_via(path: Path, tmp: Path) -> Iterator[Path]:
-    """Write ``tmp`` in the block, then rename it onto ``path``: a kill never leaves half a
-    file at ``path``. A full disk is :func:`disk_full_is_user_error`'s, ``tmp`` removed;
-    on any error ``path`` keeps what it held.
-    """
-    with disk_full_is_user_error(path, cleanup=[tmp]), atomic_replaced_via(path, tmp) as t:
-        yield t
+def __getattr__(name: str) -> Any:
+    # replaced_via moved to potentials.atomic (one module for write-then-rename);
+    # importable from here for one release.
+    if name == "replaced_via":
+        import warnings
+
+        from potentials.atomic import replaced_via
+
+        warnings.warn(
+            "potentials.diskfull.replaced_via moved to potentials.atomic.replaced_via",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return replaced_via
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -29,7 +29,8 @@ from torch import nn
 
 from confounded_envs.errors import UserError
 from confounded_envs.resume import MixedResumeError, changed_settings
-from potentials.diskfull import disk_full_is_user_error, replaced_via
+from potentials.atomic import replaced_via
+from potentials.diskfull import disk_full_is_user_error
 
 __all__ = [
     "FitOutput",

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from potentials.diskfull import replaced_via
+from potentials.atomic import replaced_via
 
 __all__ = ["load_episodes", "save_episodes"]
 

@@ -1,38 +1,27 @@
-"""Small helpers every collect step uses: the log line, the command, atomic JSON."""
+"""Deprecated: ``potentials.collect.common`` was split by what it held (importable from
+here for one release, with a :class:`DeprecationWarning`):
+
+- ``log`` -> :mod:`potentials.collect.progress`;
+- ``returns`` -> :mod:`potentials.collect.record`;
+- ``AUTHOR``, ``command`` -> :mod:`potentials.collect.write`;
+- ``atomic_json`` -> :mod:`potentials.atomic`.
+"""
 
 from __future__ import annotations
 
-import json
-import shlex
-import sys
-import time
-from collections.abc import Sequence
-from pathlib import Path
+import warnings
 
-import numpy as np
-
-from potentials.diskfull import replaced_via
+from potentials.atomic import atomic_json
+from potentials.collect.progress import log
+from potentials.collect.record import returns
+from potentials.collect.write import AUTHOR, command
 
 __all__ = ["AUTHOR", "atomic_json", "command", "log", "returns"]
 
-AUTHOR = "confounded-envs (potentials.collect)"
-
-
-def log(msg: str) -> None:
-    print(f"[collect {time.strftime('%H:%M:%S')}] {msg}", flush=True)
-
-
-def command() -> str:
-    """The command line that made a dataset, stored in its metadata."""
-    return "python -m potentials.collect " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-
-
-def atomic_json(path: Path, data: dict) -> None:
-    """Write via a ``.tmp`` and rename, so a kill never leaves half a file."""
-    with replaced_via(path, path.with_suffix(".tmp")) as tmp:
-        tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-
-
-def returns(episodes: Sequence[dict]) -> np.ndarray:
-    """Undiscounted return of each episode."""
-    return np.array([float(np.sum(e["rewards"])) for e in episodes])
+warnings.warn(
+    "potentials.collect.common is deprecated: log is in potentials.collect.progress, "
+    "returns in potentials.collect.record, AUTHOR and command in potentials.collect.write, "
+    "atomic_json in potentials.atomic",
+    DeprecationWarning,
+    stacklevel=2,
+)

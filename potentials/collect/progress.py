@@ -1,4 +1,5 @@
-"""What a SAC training run shows and logs: the tqdm bar and ``train_log.csv``."""
+"""What collect shows and logs: the log line, a SAC training run's tqdm bar and
+``train_log.csv``."""
 
 from __future__ import annotations
 
@@ -11,7 +12,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CsvLog", "make_bar", "make_progress_callback"]
+__all__ = ["CsvLog", "log", "make_bar", "make_progress_callback"]
+
+
+def log(msg: str) -> None:
+    """One line of collect's log, ``[collect HH:MM:SS] msg``."""
+    print(f"[collect {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
 class CsvLog:

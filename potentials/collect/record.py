@@ -10,7 +10,14 @@ import numpy as np
 
 from confounded_envs.errors import UserError
 
-__all__ = ["Policy", "action_box", "record_episodes", "random_policy_returns", "scaled_random"]
+__all__ = [
+    "Policy",
+    "action_box",
+    "record_episodes",
+    "random_policy_returns",
+    "returns",
+    "scaled_random",
+]
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -104,3 +111,8 @@ def random_policy_returns(env: gym.Env, n_episodes: int, seed: int) -> np.ndarra
         seed=seed,
     )
     return np.array([e["rewards"].sum() for e in eps])
+
+
+def returns(episodes: Sequence[dict]) -> np.ndarray:
+    """Undiscounted return of each episode."""
+    return np.array([float(np.sum(e["rewards"])) for e in episodes])

@@ -9,8 +9,9 @@ from typing import Any
 import gymnasium as gym
 
 from confounded_envs.errors import UserError
-from potentials.collect.common import log, returns
 from potentials.collect.levels import check_budgets, check_collectable, default_budgets
+from potentials.collect.progress import log
+from potentials.collect.record import returns
 from potentials.collect.snapshots import record_levels, write_sac_levels
 from potentials.collect.train import train_to_budgets
 from potentials.collect.workdir import SacRun, default_out_dir, load_state

@@ -8,9 +8,10 @@ from typing import Any
 
 import gymnasium as gym
 
+from potentials.atomic import atomic_json
 from potentials.collect.cache import load_episodes, save_episodes
-from potentials.collect.common import atomic_json, log, returns
-from potentials.collect.record import random_policy_returns, record_episodes
+from potentials.collect.progress import log
+from potentials.collect.record import random_policy_returns, record_episodes, returns
 from potentials.collect.workdir import SacRun
 from potentials.collect.write import write_levels
 

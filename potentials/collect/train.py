@@ -7,8 +7,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from potentials.collect.common import log
-from potentials.collect.progress import CsvLog, make_bar, make_progress_callback
+from potentials.collect.progress import CsvLog, log, make_bar, make_progress_callback
 from potentials.collect.workdir import SacRun, save_checkpoint
 
 __all__ = ["Trained", "train_to_budgets"]

@@ -16,7 +16,7 @@ from typing import Any
 
 from confounded_envs.errors import UserError
 from confounded_envs.resume import changed_settings, refuse_mixed_resume
-from potentials.collect.common import atomic_json
+from potentials.atomic import atomic_json
 from potentials.diskfull import disk_full_is_user_error
 
 __all__ = ["SacRun", "default_out_dir", "load_state", "save_checkpoint"]

@@ -2,16 +2,26 @@
 
 from __future__ import annotations
 
+import shlex
+import sys
 from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from potentials.collect.common import AUTHOR, command, log, returns
+from potentials.collect.progress import log
+from potentials.collect.record import returns
 from potentials.minari_io import dataset_id, datasets_root, is_local, write_dataset
 
-__all__ = ["write_levels"]
+__all__ = ["AUTHOR", "command", "write_levels"]
+
+AUTHOR = "confounded-envs (potentials.collect)"
+
+
+def command() -> str:
+    """The command line that made a dataset, stored in its metadata."""
+    return "python -m potentials.collect " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
 def _metadata(level: str, rets: np.ndarray, best: str, ref_episodes: int) -> dict[str, Any]:

@@ -15,9 +15,9 @@ import torch
 
 from confounded_envs.errors import UserError
 from potentials import collect
+from potentials.atomic import atomic_json
 from potentials.collect.cache import load_episodes, save_episodes
 from potentials.collect.cli import parser as collect_parser
-from potentials.collect.common import atomic_json
 from potentials.diskfull import DiskFullError, disk_full_is_user_error, is_disk_full
 from potentials.fit import METHOD_SPECS, build_parser
 from potentials.fit import parse_args as fit_parse_args
