@@ -42,7 +42,7 @@ from confounded_envs.benchmark.engines.batched import runner as batched
 from confounded_envs.benchmark.engines.batched.precision import cpu_has_bf16
 from confounded_envs.benchmark.envs import make_train_env
 from confounded_envs.benchmark.runner import JobContext, prepare_job
-from confounded_envs.benchmark.sac import make_sac, without_log_folder
+from confounded_envs.benchmark.split_lr_sac import make_sac, without_log_folder
 
 ENV, WARM = "ConfoundedHopper-v5-mask2", 600  # "full": Hopper-v5, 11 observation dims
 

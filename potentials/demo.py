@@ -91,7 +91,7 @@ def _sac(weights: Path, sac_steps: int) -> None:
     from stable_baselines3 import SAC
 
     import confounded_envs  # noqa: F401  (registers the confounded IDs)
-    from confounded_envs.benchmark.sac import without_log_folder
+    from confounded_envs.benchmark.split_lr_sac import without_log_folder
 
     print(f"[3/3] SAC on gym.make({ENV_ID!r}, shaping={weights.name!r})")
     env = gym.make(ENV_ID, shaping=str(weights))

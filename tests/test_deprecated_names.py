@@ -20,6 +20,10 @@ def _import_fresh(name: str):
 
 # old module -> (new module, the names it re-exports)
 SHIMS = {
+    "confounded_envs.benchmark.sac": {
+        "confounded_envs.benchmark.split_lr_sac": ["SplitLRSAC", "make_sac", "without_log_folder"]
+    },
+    "potentials.collect.sac": {"potentials.collect.behaviour_sac": ["collect_sac"]},
     "potentials.collect.common": {
         "potentials.collect.progress": ["log"],
         "potentials.collect.record": ["returns"],

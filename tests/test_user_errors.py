@@ -71,7 +71,7 @@ USER_FACING = [
     "potentials/collect/levels.py",
     "potentials/collect/record.py",
     "potentials/collect/report.py",
-    "potentials/collect/sac.py",
+    "potentials/collect/behaviour_sac.py",
     "potentials/collect/tiny.py",
 ]
 

@@ -93,7 +93,7 @@ def load_policy(run: str | Path, device: str = "cpu", action_space: Any = None) 
 
         p = load_batched_policy(run, action_space=action_space, device=device)
         return RunPolicy(p, cfg, "batched", p.timesteps, p.obs_dim)
-    from confounded_envs.benchmark.sac import SplitLRSAC
+    from confounded_envs.benchmark.split_lr_sac import SplitLRSAC
 
     model = SplitLRSAC.load(snapshot / "model.zip", device=device)
     shape = model.observation_space.shape or (0,)

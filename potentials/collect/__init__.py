@@ -41,6 +41,7 @@ Modules: ``levels`` (levels, budgets, refused tasks), ``record`` (episodes of a 
 table), ``cli`` (the command line).
 """
 
+from potentials.collect.behaviour_sac import collect_sac
 from potentials.collect.cli import main
 from potentials.collect.levels import (
     LEVEL_FRACTIONS,
@@ -51,7 +52,6 @@ from potentials.collect.levels import (
 )
 from potentials.collect.record import random_policy_returns, record_episodes
 from potentials.collect.report import DOC_BEGIN, DOC_END, report, update_doc
-from potentials.collect.sac import collect_sac
 from potentials.collect.tiny import collect_tiny
 
 __all__ = [

@@ -15,10 +15,10 @@ from confounded_envs.argparsing import (
     positive_int,
 )
 from confounded_envs.errors import UserError, run_cli
+from potentials.collect.behaviour_sac import collect_sac
 from potentials.collect.levels import TINY_LEVELS, check_collectable
 from potentials.collect.progress import log
 from potentials.collect.report import report, update_doc
-from potentials.collect.sac import collect_sac
 from potentials.collect.tiny import collect_tiny
 from potentials.collect.workdir import default_out_dir
 from potentials.minari_io import fetch_dataset

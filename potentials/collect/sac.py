@@ -1,164 +1,18 @@
-"""``collect_sac``: validate, train to the budgets (resumable), record the levels, write."""
+"""Deprecated: ``collect_sac`` (train the behaviour policy, collect its levels) moved to
+:mod:`potentials.collect.behaviour_sac`; importable from here for one release, with a
+:class:`DeprecationWarning`."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
+import warnings
 
-import gymnasium as gym
-
-from confounded_envs.errors import UserError
-from potentials.collect.levels import check_budgets, check_collectable, default_budgets
-from potentials.collect.progress import log
-from potentials.collect.record import returns
-from potentials.collect.snapshots import record_levels, write_sac_levels
-from potentials.collect.train import train_to_budgets
-from potentials.collect.workdir import SacRun, default_out_dir, load_state
+from potentials.collect.behaviour_sac import collect_sac
 
 __all__ = ["collect_sac"]
 
-
-def _positive(**values: int | None) -> None:
-    for name, v in values.items():
-        if v is not None and v <= 0:
-            raise UserError(f"{name} must be > 0, got {v}.")
-
-
-def _sac_kwargs(max_budget: int, learning_starts: int | None) -> dict[str, Any]:
-    """SB3 defaults, except a buffer no larger than the run (it never fills anyway)."""
-    kwargs: dict[str, Any] = {"buffer_size": min(1_000_000, max_budget)}
-    if learning_starts is not None:
-        if learning_starts < 0:
-            raise UserError(f"learning_starts must be >= 0, got {learning_starts}.")
-        kwargs["learning_starts"] = learning_starts
-    return kwargs
-
-
-def _validate(
-    base_id: str,
-    levels: Sequence[str],
-    budgets: Sequence[int] | None,
-    steps: int,
-    *,
-    steps_per_level: int | None,
-    episodes_per_level: int | None,
-    seed: int,
-    out_dir: str | Path,
-    checkpoint_every: int,
-    learning_starts: int | None,
-    max_episode_steps: int | None,
-    ref_episodes: int,
-) -> SacRun:
-    """Every setting checked before anything is written; the run's :class:`SacRun`."""
-    check_collectable(base_id)
-    if not levels:
-        raise UserError("no levels given.")
-    _positive(
-        steps=steps,
-        steps_per_level=steps_per_level,
-        episodes_per_level=episodes_per_level,
-        checkpoint_every=checkpoint_every,
-        ref_episodes=ref_episodes,
-        max_episode_steps=max_episode_steps,
-    )
-    budgets = list(budgets) if budgets else default_budgets(levels, steps)
-    check_budgets(levels, budgets)
-    return SacRun(
-        base_id=base_id,
-        levels=list(levels),
-        budgets=budgets,
-        # episodes_per_level, when given, wins: record exactly that many.
-        steps_per_level=None if episodes_per_level is not None else steps_per_level,
-        episodes_per_level=episodes_per_level,
-        seed=seed,
-        work=Path(out_dir) / base_id,
-        checkpoint_every=checkpoint_every,
-        ref_episodes=ref_episodes,
-        env_kwargs={"max_episode_steps": max_episode_steps} if max_episode_steps else {},
-        sac_kwargs=_sac_kwargs(budgets[-1], learning_starts),
-    )
-
-
-def _level_summary(recorded: dict[str, list[dict]], run: SacRun) -> dict[str, dict]:
-    return {
-        lv: {
-            "budget": b,
-            "episodes": len(recorded[lv]),
-            "steps": int(sum(len(e["rewards"]) for e in recorded[lv])),
-            "mean_return": float(returns(recorded[lv]).mean()),
-        }
-        for lv, b in zip(run.levels, run.budgets, strict=True)
-    }
-
-
-def collect_sac(
-    base_id: str,
-    levels: Sequence[str] = ("simple", "medium", "expert"),
-    budgets: Sequence[int] | None = None,
-    steps: int = 120_000,
-    steps_per_level: int | None = 100_000,
-    episodes_per_level: int | None = None,
-    seed: int = 0,
-    out_dir: str | Path | None = None,
-    checkpoint_every: int = 10_000,
-    threads: int = 1,
-    learning_starts: int | None = None,
-    max_episode_steps: int | None = None,
-    ref_episodes: int = 100,
-    overwrite: bool = False,
-    stop_after_steps: int | None = None,
-    progress: bool = True,
-) -> dict[str, Any]:
-    """Train the full-state SAC behaviour policy, record the levels, write the datasets.
-
-    Resumable: rerun with the same arguments after a kill (``out_dir`` default:
-    :func:`~potentials.collect.workdir.default_out_dir`). ``stop_after_steps`` stops
-    (as a kill would) after the first checkpoint at or past that many steps (tests).
-    Returns a summary: ``resumed_from``, ``timesteps``, ``datasets``, ``work_dir``, ``levels``.
-
-    Raises:
-        UserError: a setting out of range, or a work dir made with other settings.
-    """
-    from potentials.training import torch_threads
-
-    _positive(threads=threads)
-    run = _validate(
-        base_id,
-        levels,
-        budgets,
-        steps,
-        out_dir=default_out_dir() if out_dir is None else out_dir,
-        steps_per_level=steps_per_level,
-        episodes_per_level=episodes_per_level,
-        seed=seed,
-        checkpoint_every=checkpoint_every,
-        learning_starts=learning_starts,
-        max_episode_steps=max_episode_steps,
-        ref_episodes=ref_episodes,
-    )
-    with torch_threads(threads):
-        return _collect(run, base_id, overwrite, stop_after_steps, progress)
-
-
-def _collect(
-    run: SacRun, base_id: str, overwrite: bool, stop_after_steps: int | None, progress: bool
-) -> dict[str, Any]:
-    state = load_state(run)
-    run.work.mkdir(parents=True, exist_ok=True)
-    trained = train_to_budgets(run, state, progress, stop_after_steps)
-    summary: dict[str, Any] = {
-        "resumed_from": trained.resumed_from,
-        "timesteps": trained.timesteps,
-        "work_dir": run.work,
-        "datasets": [],
-        "levels": {},
-    }
-    if trained.stopped:
-        log(f"stopped after {trained.timesteps} steps (--stop-after-steps); rerun to resume")
-        return summary
-    env = gym.make(base_id, **run.env_kwargs)
-    recorded, meta = record_levels(run, env, state)
-    summary["levels"] = _level_summary(recorded, run)
-    summary["datasets"] = write_sac_levels(run, env, recorded, meta, overwrite)
-    return summary
+warnings.warn(
+    "potentials.collect.sac is deprecated; import from potentials.collect.behaviour_sac "
+    "(or potentials.collect)",
+    DeprecationWarning,
+    stacklevel=2,
+)

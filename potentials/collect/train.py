@@ -51,7 +51,7 @@ def train_to_budgets(
 
     ``stop_after_steps`` stops, as a kill would, after the first checkpoint at or past it.
     """
-    from confounded_envs.benchmark.sac import without_log_folder
+    from confounded_envs.benchmark.split_lr_sac import without_log_folder
 
     model, resumed_from = _load_or_create(run, state)
     without_log_folder(model)

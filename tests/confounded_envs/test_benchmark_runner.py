@@ -16,7 +16,7 @@ from confounded_envs.benchmark.engines import run_job
 from confounded_envs.benchmark.envs import make_train_env
 from confounded_envs.benchmark.executors import run_jobs
 from confounded_envs.benchmark.plan import plan_jobs
-from confounded_envs.benchmark.sac import SplitLRSAC, make_sac
+from confounded_envs.benchmark.split_lr_sac import SplitLRSAC, make_sac
 from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
 
 ENV = "ConfoundedHopper-v5-mask2"

@@ -290,7 +290,7 @@ def test_report_doc_that_cannot_be_written_is_one_line(where, minari_tmp, tmp_pa
 
 @pytest.mark.parametrize("outcome", ["returns", "raises"])
 def test_collect_sac_restores_the_callers_thread_count(outcome, tmp_path, monkeypatch):
-    from potentials.collect import sac
+    from potentials.collect import behaviour_sac as sac
 
     seen = []
 

@@ -24,8 +24,8 @@ from confounded_envs.benchmark.config import RunConfig
 from confounded_envs.benchmark.envs import env_key
 from confounded_envs.benchmark.evaluation import eval_index_of, evaluate_policy, resume_seed
 from confounded_envs.benchmark.runner import JobContext
-from confounded_envs.benchmark.sac import SplitLRSAC, make_sac, without_log_folder
 from confounded_envs.benchmark.snapshots import write_snapshot
+from confounded_envs.benchmark.split_lr_sac import SplitLRSAC, make_sac, without_log_folder
 from confounded_envs.benchmark.tensorboard import LOSS_EVERY
 from confounded_envs.errors import UserError
 
