@@ -7,8 +7,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from potentials.collect.common import log
-from potentials.collect.progress import CsvLog, make_bar, make_progress_callback
+from potentials.collect.progress import CsvLog, log, make_bar, make_progress_callback
 from potentials.collect.workdir import SacRun, save_checkpoint
 
 __all__ = ["Trained", "train_to_budgets"]
@@ -52,7 +51,7 @@ def train_to_budgets(
 
     ``stop_after_steps`` stops, as a kill would, after the first checkpoint at or past it.
     """
-    from confounded_envs.benchmark.sac import without_log_folder
+    from confounded_envs.benchmark.split_lr_sac import without_log_folder
 
     model, resumed_from = _load_or_create(run, state)
     without_log_folder(model)

@@ -60,7 +60,7 @@ def _run(*extra: str, env: str = ENV) -> list[str]:
         _run(env="ConfoundedHopper-v5-mask99"),
         _run(env="Hopper-v5"),
         _run("--shaping", "nonsense"),
-        _run("--shaping", "none,recurrent"),
+        _run("--shaping", "none,lstm"),
         _run("--gamma-pbrs", "2"),
         _run("--shaping", "causal-invariant", "--gamma-pbrs", "1"),
         _run("--beta", "nan"),
@@ -128,12 +128,12 @@ def test_the_real_entry_point_prints_no_traceback(tmp_path):
 # -- env IDs and arms ---------------------------------------------------------------------
 def test_a_base_task_is_refused_for_every_method_but_full(tmp_path):
     with pytest.raises(UserError, match="ConfoundedHopper-v5-mask2") as e:
-        plan_jobs(["Hopper-v5"], ["none"], [0], out=tmp_path)
+        plan_jobs(["Hopper-v5"], ["none"], [0], RunConfig("", "none", 0, out=tmp_path))
     assert "only 'full'" in str(e.value)
-    (job,) = plan_jobs(["Hopper-v5"], ["full"], [0], out=tmp_path)
+    (job,) = plan_jobs(["Hopper-v5"], ["full"], [0], RunConfig("", "none", 0, out=tmp_path))
     assert job.env_id == "Hopper-v5"
     with pytest.raises(UserError, match="unknown env 'NoSuchTask-v0'"):
-        plan_jobs(["NoSuchTask-v0"], ["full"], [0], out=tmp_path)
+        plan_jobs(["NoSuchTask-v0"], ["full"], [0], RunConfig("", "none", 0, out=tmp_path))
 
 
 @pytest.mark.parametrize(
@@ -147,8 +147,8 @@ def test_a_base_task_is_refused_for_every_method_but_full(tmp_path):
     ids=["RunConfig", "make_env", "plan_jobs", "check_arm"],
 )
 def test_one_arm_check_everywhere(make):
-    with pytest.raises(UserError, match=r"unknown method 'recurrent'; choose from none, causal"):
-        make("recurrent")
+    with pytest.raises(UserError, match=r"unknown method 'lstm'; choose from none, causal"):
+        make("lstm")
 
 
 def test_arm_names_display_names_and_order_agree():
@@ -166,7 +166,9 @@ def test_invariant_arm_takes_sacs_gamma_and_refuses_another(tmp_path):
     from confounded_envs.benchmark.config import SACConfig
     from confounded_envs.wrappers import PotentialShapedReward
 
-    (job,) = plan_jobs([ENV], ["causal-invariant"], [0], out=tmp_path, gamma_pbrs=1.0)
+    (job,) = plan_jobs(
+        [ENV], ["causal-invariant"], [0], RunConfig("", "none", 0, out=tmp_path, gamma_pbrs=1.0)
+    )
     assert job.gamma_pbrs == 0.99
     cfg = RunConfig(ENV, "causal-invariant", 0, sac=SACConfig(gamma=0.95))
     assert cfg.gamma_pbrs == 0.95
@@ -186,7 +188,12 @@ def test_preflight_builds_each_train_env_once(monkeypatch, tmp_path):
             pass
 
     monkeypatch.setattr(plan, "make_train_env", lambda cfg: built.append(cfg) or Env())
-    jobs = plan_jobs([ENV], ["none", "framestack"], [0, 1, 2], frame_stack=3, out=tmp_path)
+    jobs = plan_jobs(
+        [ENV],
+        ["none", "framestack"],
+        [0, 1, 2],
+        RunConfig("", "none", 0, frame_stack=3, out=tmp_path),
+    )
     preflight(jobs)
     assert [(c.method, c.frame_stack) for c in built] == [("none", 3), ("framestack", 3)]
 
@@ -194,7 +201,7 @@ def test_preflight_builds_each_train_env_once(monkeypatch, tmp_path):
 # -- warnings -----------------------------------------------------------------------------
 def test_a_warm_up_that_covers_the_budget_is_warned_about(capsys, no_training, tmp_path):
     with pytest.warns(UserWarning, match="--learning-starts 5000 >= --steps 3000.*never trains"):
-        plan_jobs([ENV], ["none"], [0], total_steps=3000, out=tmp_path)
+        plan_jobs([ENV], ["none"], [0], RunConfig("", "none", 0, total_steps=3000, out=tmp_path))
     assert main(_run("--steps", "3000", "--out", str(tmp_path))) == 0
     err = capsys.readouterr().err.splitlines()
     assert err == [
@@ -286,6 +293,50 @@ def test_every_flag_has_help_and_defaults_show_only_where_there_is_one(command):
         assert "(default: 0.95)" in flat and "(default: 10)" in flat
 
 
+def test_run_flags_are_the_config_fields_with_their_docs_as_help():
+    """Each RunConfig/SACConfig field with a flag shows its doc as help and takes its
+    range's type; the fields without one are the listed few."""
+    from dataclasses import fields
+
+    from confounded_envs.benchmark import cli
+    from confounded_envs.benchmark.config import SACConfig
+    from confounded_envs.config_fields import argtype, field_docs, help_text
+
+    by_dest = {a.dest: a for a in _subparsers()["run"]._actions}
+    for cls, skip in ((RunConfig, cli._RUN_NO_FLAG), (SACConfig, cli._SAC_NO_FLAG)):
+        docs = field_docs(cls)
+        for f in fields(cls):
+            if f.name in skip:
+                assert f.name not in by_dest
+                continue
+            action = by_dest[f.name]
+            assert action.help and action.help.startswith(help_text(docs[f.name])), f.name
+            if f.name in cls.RANGES:
+                assert action.type is argtype(cls.RANGES[f.name]), f.name
+    assert by_dest["total_steps"].option_strings == ["--steps"]
+    assert by_dest["net_arch"].option_strings == ["--net-arch"]
+
+
+def test_run_defaults_are_the_configs_defaults(no_training, tmp_path, monkeypatch):
+    from confounded_envs.benchmark.config import SACConfig
+
+    monkeypatch.chdir(tmp_path)
+    assert main(_run("--seeds", "1")) == 0
+    out = str((tmp_path / "runs" / "bench").resolve())
+    assert no_training == [[RunConfig(ENV, "none", 0, out=out)]]
+    no_training.clear()
+    flags = ["--steps", "300", "--eval-every", "100", "--net-arch", "64,64", "--q-lr", "1e-4"]
+    flags += ["--engine", "batched", "--precision", "bf16", "--policy-frequency", "3"]
+    flags += ["--gamma-pbrs", "0.9", "--keep-buffers", "--tensorboard-log", "tb", "--seeds", "1"]
+    monkeypatch.setattr("confounded_envs.benchmark.tensorboard.check_log_dir", lambda d: None)
+    assert main(_run(*flags)) == 0
+    sac = SACConfig(net_arch=[64, 64], q_lr=1e-4, policy_frequency=3)
+    want = RunConfig(ENV, "none", 0, total_steps=300, eval_every=100, gamma_pbrs=0.9, out=out,
+                     sac=sac, engine="batched", precision="bf16", keep_buffers=True,
+                     tensorboard_log=str((tmp_path / "tb").resolve()))  # fmt: skip
+    assert no_training == [[want]]
+
+
 @pytest.mark.parametrize(
     ("env_id", "says"),
     [
@@ -296,6 +347,8 @@ def test_every_flag_has_help_and_defaults_show_only_where_there_is_one(command):
 def test_a_task_sac_cannot_train_is_a_user_error_before_training(env_id, says, tmp_path):
     """SAC needs Box observations and actions: one error naming the space, not an
     AssertionError traceback from the env wrapper or from SB3 in every job."""
-    (job,) = plan_jobs([env_id], ["full"], [0], out=tmp_path, total_steps=10)
+    (job,) = plan_jobs(
+        [env_id], ["full"], [0], RunConfig("", "none", 0, out=tmp_path, total_steps=10)
+    )
     with pytest.raises(UserError, match=rf"{re.escape(says)}.*SAC"):
         preflight([job])

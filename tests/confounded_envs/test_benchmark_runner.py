@@ -16,7 +16,7 @@ from confounded_envs.benchmark.engines import run_job
 from confounded_envs.benchmark.envs import make_train_env
 from confounded_envs.benchmark.executors import run_jobs
 from confounded_envs.benchmark.plan import plan_jobs
-from confounded_envs.benchmark.sac import SplitLRSAC, make_sac
+from confounded_envs.benchmark.split_lr_sac import SplitLRSAC, make_sac
 from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
 
 ENV = "ConfoundedHopper-v5-mask2"
@@ -199,7 +199,9 @@ def test_ray_executor(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        jobs = plan_jobs([ENV], ["none", "full"], [0], out=tmp_path, **TINY)
+        jobs = plan_jobs(
+            [ENV], ["none", "full"], [0], RunConfig("", "none", 0, out=tmp_path, **TINY)
+        )
         results = run_jobs(jobs, executor="ray", progress=False)
     finally:
         ray.shutdown()

@@ -154,9 +154,9 @@ def test_the_method_chooses_its_engine_and_units_keep_engines_apart(tmp_path):
     [
         (["--methods", "recurrent", "--engine", "batched"], "runs on its own engine"),
         (["--methods", "none", "--engine", "recurrent"], "trains only method 'recurrent'"),
-        (["--methods", "recurrent", "--seq-len", "0"], "--seq-len must be at least 1, got 0"),
+        (["--methods", "recurrent", "--seq-len", "0"], "--seq-len: must be an integer > 0"),
         (["--methods", "recurrent", "--seq-len", "1001"], "give 1 to 1000"),
-        (["--methods", "recurrent", "--seq-batch", "0"], "--seq-batch must be at least 1"),
+        (["--methods", "recurrent", "--seq-batch", "0"], "--seq-batch: must be an integer > 0"),
         (["--methods", "recurrent-causal"], "recurrent SAC with a shaping is out of scope"),
     ],
 )
@@ -169,5 +169,5 @@ def test_bad_recurrent_settings_fail_in_one_line_before_training(tmp_path, capsy
 
 def test_seq_len_is_checked_against_the_episode_limit_given(tmp_path):
     with pytest.raises(UserError, match="longer than an episode.*give 1 to 10"):
-        plan_jobs([ENV], ["recurrent"], [0], engine="recurrent", max_episode_steps=10,
-                  sac=replace(TINY_SAC, seq_len=11), out=str(tmp_path))  # fmt: skip
+        plan_jobs([ENV], ["recurrent"], [0],
+                  _cfg(tmp_path, sac=replace(TINY_SAC, seq_len=11)))  # fmt: skip

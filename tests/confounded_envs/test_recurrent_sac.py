@@ -177,6 +177,5 @@ def test_sequence_settings_below_one_are_refused(field):
     from confounded_envs.benchmark.config import SACConfig
     from confounded_envs.errors import UserError
 
-    flag = "--" + field.replace("_", "-")
-    with pytest.raises(UserError, match=f"{flag} must be at least 1, got 0"):
+    with pytest.raises(UserError, match=f"{field} must be an integer > 0, got 0"):
         SACConfig(**{field: 0})

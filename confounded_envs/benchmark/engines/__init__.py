@@ -7,9 +7,9 @@
 
 A unit is the list of jobs one process trains: one SB3 job, or the seeds (of one or more
 arms of one env, with equal observation sizes and settings) that one batched (or
-recurrent) process steps in lockstep. All engines write the same run folders, so ``summarize``, the plots
-and the executors read their runs alike. A seed's run does not depend on which seeds
-share its unit.
+recurrent) process steps in lockstep. All engines write the same run folders, so
+``summarize``, the plots and the executors read their runs alike. A seed's run does not
+depend on which seeds share its unit.
 """
 
 from __future__ import annotations
@@ -20,9 +20,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from confounded_envs.benchmark.config import RunConfig, order_methods
-from confounded_envs.benchmark.envs import env_key
-from confounded_envs.benchmark.results import run_dir
-from confounded_envs.benchmark.runner import JobContext, JobResult, prepare_job
+from confounded_envs.benchmark.runner import JobContext, JobResult, prepare_job, run_dir_of
 from confounded_envs.benchmark.snapshots import find_snapshot, snapshot_step
 
 __all__ = ["Unit", "make_units", "run_unit", "run_job", "MAX_SEEDS_PER_PROCESS"]
@@ -35,8 +33,7 @@ _FULL_SIZED = ("full",)
 
 
 def _resume_step(cfg: RunConfig) -> int:
-    key = env_key(cfg.env_id, cfg.method)
-    return snapshot_step(find_snapshot(run_dir(cfg.out, key, cfg.method, cfg.seed)))
+    return snapshot_step(find_snapshot(run_dir_of(cfg)))
 
 
 def _group_key(cfg: RunConfig) -> str:

@@ -30,7 +30,9 @@ from confounded_envs.benchmark.engines.batched.buffer import ReplayBuffer
 from confounded_envs.benchmark.snapshots import find_snapshot, write_snapshot
 from confounded_envs.errors import UserError
 
-__all__ = ["StackedLearner", "BUFFER_DIR", "save_seed", "load_seed", "delete_buffer", "find_snapshot"]
+__all__ = [
+    "StackedLearner", "BUFFER_DIR", "save_seed", "load_seed", "delete_buffer", "find_snapshot"
+]  # fmt: skip
 
 BUFFER_DIR = "buffer"
 LEARNER_FILE, STATE_FILE = "learner.safetensors", "state.json"
@@ -42,13 +44,20 @@ class StackedLearner(Protocol):
     the seed on dimension 0), their two Adam optimizers, one torch stream a seed and the
     update count. The batched and the recurrent engines' learners both are one."""
 
-    actor: torch.nn.Module
-    critic: torch.nn.Module
-    critic_target: torch.nn.Module
-    actor_opt: torch.optim.Optimizer
-    critic_opt: torch.optim.Optimizer
-    generators: list[torch.Generator]
     updates: int
+
+    @property
+    def actor(self) -> torch.nn.Module: ...
+    @property
+    def critic(self) -> torch.nn.Module: ...
+    @property
+    def critic_target(self) -> torch.nn.Module: ...
+    @property
+    def actor_opt(self) -> torch.optim.Optimizer: ...
+    @property
+    def critic_opt(self) -> torch.optim.Optimizer: ...
+    @property
+    def generators(self) -> list[torch.Generator]: ...
 
 
 def _named(sac: StackedLearner) -> dict[str, torch.nn.Module]:

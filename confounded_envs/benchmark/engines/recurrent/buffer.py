@@ -48,7 +48,11 @@ class SequenceBuffer(ReplayBuffer):
         i = self.added % self.capacity
         self.add(obs, action, reward, next_obs, terminated)
         d = self._data
-        d["prev_action"][i], d["prev_reward"][i], d["episode"][i] = prev_action, prev_reward, episode
+        d["prev_action"][i], d["prev_reward"][i], d["episode"][i] = (
+            prev_action,
+            prev_reward,
+            episode,
+        )
 
     def sample_segments(self, batch: int, length: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """``batch`` segments of at most ``length`` transitions, from this seed's RNG.

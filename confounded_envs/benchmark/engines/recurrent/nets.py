@@ -77,7 +77,9 @@ class StackedGRU(nn.Module):
         return torch.zeros(self.w_hh.shape[0], n_batch, self.hidden, device=device)
 
 
-def _gru_cell(gi: torch.Tensor, h: torch.Tensor, w_hh: torch.Tensor, b_hh: torch.Tensor) -> torch.Tensor:
+def _gru_cell(
+    gi: torch.Tensor, h: torch.Tensor, w_hh: torch.Tensor, b_hh: torch.Tensor
+) -> torch.Tensor:
     gh = torch.baddbmm(b_hh, h, w_hh)
     k = h.shape[-1]
     rz = torch.sigmoid(gi[..., : 2 * k] + gh[..., : 2 * k])
@@ -95,7 +97,9 @@ def encode(encoders: Sequence[StackedGRU], x: torch.Tensor) -> list[torch.Tensor
     Gradients reach each encoder's own parameters through the concatenation.
     """
     k, (n, b, t, d) = len(encoders), x.shape
-    cat = [torch.cat([getattr(e, name) for e in encoders]) for name in ("w_ih", "w_hh", "b_ih", "b_hh")]
+    cat = [
+        torch.cat([getattr(e, name) for e in encoders]) for name in ("w_ih", "w_hh", "b_ih", "b_hh")
+    ]
     w_ih, w_hh, b_ih, b_hh = cat
     embed_w = torch.cat([e.embed.weight for e in encoders])
     embed_b = torch.cat([e.embed.bias for e in encoders])

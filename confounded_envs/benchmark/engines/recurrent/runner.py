@@ -56,12 +56,14 @@ class _Memory(_Seed):
 
     def reset(self, seed: int | None) -> None:
         super().reset(seed)
-        self.prev_action = np.zeros(self.job.env.action_space.shape, np.float32)
+        self.prev_action = np.zeros(self.buffer.act_dim, np.float32)
         self.prev_reward = 0.0
         self.state = torch.zeros(0)  # zeros of the encoder's size at the next step
 
 
-def _inputs(members: Sequence[_Memory], obs: Sequence[np.ndarray], sac: RecurrentSAC) -> torch.Tensor:
+def _inputs(
+    members: Sequence[_Memory], obs: Sequence[np.ndarray], sac: RecurrentSAC
+) -> torch.Tensor:
     o = torch.as_tensor(np.stack(obs)[:, None], device=sac.device)
     a = torch.as_tensor(np.stack([m.prev_action for m in members])[:, None], device=sac.device)
     r = torch.tensor([[m.prev_reward] for m in members], dtype=torch.float32, device=sac.device)
@@ -141,15 +143,16 @@ def _evaluate(sac: RecurrentSAC, members: list[_Memory], t: int, progress: str) 
     index = eval_index_of(t, cfg.eval_every)
     seeds = [eval_seeds(m.job.cfg.seed, index, cfg.eval_episodes) for m in members]
     returns = np.zeros((len(members), cfg.eval_episodes))
-    act_shape = members[0].job.eval_env.action_space.shape
     for k in range(cfg.eval_episodes):
         obs = [m.job.eval_env.reset(seed=s[k])[0] for m, s in zip(members, seeds, strict=True)]
-        prev_a = torch.zeros(len(members), 1, int(np.prod(act_shape)), device=sac.device)
+        prev_a = torch.zeros(len(members), 1, sac.act_dim, device=sac.device)
         prev_r = torch.zeros(len(members), 1, device=sac.device)
         state = sac.initial_state()
         live = [True] * len(members)
         while any(live):
-            x = step_input(torch.as_tensor(np.stack(obs)[:, None], device=sac.device), prev_a, prev_r)
+            x = step_input(
+                torch.as_tensor(np.stack(obs)[:, None], device=sac.device), prev_a, prev_r
+            )
             state = sac.observe(x, state)
             actions = sac.act(state, deterministic=True)
             prev_a = actions
@@ -171,7 +174,9 @@ def _evaluate(sac: RecurrentSAC, members: list[_Memory], t: int, progress: str) 
               file=sys.stderr, flush=True)  # fmt: skip
 
 
-def run_recurrent(jobs: Sequence[JobContext], applied: dict[str, str], progress: str = "none") -> int:
+def run_recurrent(
+    jobs: Sequence[JobContext], applied: dict[str, str], progress: str = "none"
+) -> int:
     """Train prepared ``recurrent`` jobs of equal settings (all but the seed) as one stack.
 
     Returns:
@@ -183,8 +188,9 @@ def run_recurrent(jobs: Sequence[JobContext], applied: dict[str, str], progress:
     if progress == "bar":
         from tqdm.auto import tqdm
 
+        desc = f"{jobs[0].result.env}/recurrent x{len(jobs)}"
         bar = tqdm(total=cfg.total_steps, initial=start, unit="step", mininterval=1.0,
-                   desc=f"{jobs[0].result.env}/recurrent x{len(jobs)}", dynamic_ncols=True)  # fmt: skip
+                   desc=desc, dynamic_ncols=True)  # fmt: skip
     losses: dict[str, torch.Tensor] = {}
     for t in range(start + 1, cfg.total_steps + 1):
         _step_envs(members, _act(sac, members, t, cfg.sac.learning_starts), t)

@@ -9,8 +9,9 @@ the segment's first step and ``h_{j+1}`` summarises the history up to ``o'_j``. 
 with the batched engine's equations (``engines/batched/sac.py``) and every mean taken
 over the valid transitions only:
 
-1. critics: ``0.5 * sum_k mean_valid (Q_k(h^c_j, a_j) - y_j)^2``,
-   ``y_j = r_j + gamma (1 - terminated_j) (min_k Q'_k(h^t_{j+1}, a') - alpha log pi(a'|h^a_{j+1}))``;
+1. critics: ``0.5 * sum_k mean_valid (Q_k(h^c_j, a_j) - y_j)^2`` with
+   ``y_j = r_j + gamma (1 - terminated_j) (min_k Q'_k(h^t_{j+1}, a') - alpha log pi(a'))``,
+   ``a' ~ pi(.|h^a_{j+1})`` (``h^a, h^c, h^t``: the actor's, critic's, target's states);
 2. actor, every ``policy_frequency``-th update:
    ``mean_valid (alpha log pi(a|h^a_j) - min_k Q_k(h^c_j, a))`` through the Q heads
    just updated, on the critic encoder's states of this update (detached);
@@ -38,7 +39,9 @@ from confounded_envs.benchmark.engines.recurrent.nets import (
 __all__ = ["RecurrentSAC", "encoder_inputs", "step_input"]
 
 
-def step_input(obs: torch.Tensor, prev_action: torch.Tensor, prev_reward: torch.Tensor) -> torch.Tensor:
+def step_input(
+    obs: torch.Tensor, prev_action: torch.Tensor, prev_reward: torch.Tensor
+) -> torch.Tensor:
     """One encoder input ``(o_i, a_{i-1}, r_{i-1})``: ``(..., obs), (..., act), (...)``."""
     return torch.cat([obs, prev_action, prev_reward.unsqueeze(-1)], dim=-1)
 
@@ -111,9 +114,7 @@ class RecurrentSAC:
         return self.actor.head.sample(h, self.noise(h.shape[1]))[0]
 
     # -- learning --------------------------------------------------------------------
-    def update(
-        self, batch: dict[str, torch.Tensor], mask: torch.Tensor
-    ) -> dict[str, torch.Tensor]:
+    def update(self, batch: dict[str, torch.Tensor], mask: torch.Tensor) -> dict[str, torch.Tensor]:
         """One gradient step of every seed on segments ``(n, B, L, ...)``, ``mask`` ``(n, B, L)``.
 
         Returns:
