@@ -161,7 +161,10 @@ def test_the_method_chooses_its_engine_and_units_keep_engines_apart(tmp_path):
     ],
 )
 def test_bad_recurrent_settings_fail_in_one_line_before_training(tmp_path, capsys, argv, message):
-    code = main(["run", "--env", ENV, "--steps", "100", "--out", str(tmp_path), *argv])
+    try:
+        code = main(["run", "--env", ENV, "--steps", "100", "--out", str(tmp_path), *argv])
+    except SystemExit as e:  # argparse's usage error: a flag's own type refused it
+        code = e.code
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())

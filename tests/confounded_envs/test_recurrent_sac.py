@@ -100,6 +100,14 @@ def test_segments_stop_at_the_newest_transition_and_at_overwritten_slots():
     assert (mask[first].sum(1) <= 4).all()  # episode 0 keeps transitions 2..5 only
 
 
+def test_segments_of_a_growing_buffer_stop_at_its_newest_transition():
+    """The arrays grow on demand (1024 first): a segment may not index past them."""
+    buf = _buffer([1024], capacity=10_000)
+    data, mask = buf.sample_segments(500, 8)
+    last = data["obs"][:, :, 0].max(axis=1)
+    assert last.max() == 1023 and (mask.sum(1) == np.minimum(8, 1024 - data["obs"][:, 0, 0])).all()
+
+
 def _batch(buf: SequenceBuffer, n: int, b: int, length: int) -> tuple[dict, torch.Tensor]:
     parts = [buf.sample_segments(b, length) for _ in range(n)]
     fields = [k for k in parts[0][0] if k != "episode"]

@@ -67,13 +67,16 @@ class SequenceBuffer(ReplayBuffer):
             raise ValueError("sampling from an empty buffer")
         starts = (self.added - n) + self.rng.integers(0, n, size=batch)  # logical positions
         pos = starts[:, None] + np.arange(length)
-        ring = pos % self.capacity
+        first = (starts % self.capacity)[:, None]
+        stored = pos < self.added
+        # Not yet added: the start's own slot (the arrays may not reach that far yet).
+        ring = np.where(stored, pos % self.capacity, first)
         episode = self._data["episode"]
-        valid = (pos < self.added) & (episode[ring] == episode[starts % self.capacity][:, None])
+        valid = stored & (episode[ring] == episode[first])
         # Episodes are contiguous in the order of adding, so the valid slots are a prefix;
         # cumprod makes that so even for a (never stored) repeated episode number.
         valid = np.cumprod(valid, axis=1).astype(bool)
-        ring = np.where(valid, ring, (starts % self.capacity)[:, None])
+        ring = np.where(valid, ring, first)
         data = {k: v[ring] for k, v in self._data.items()}
         for v in data.values():
             v[~valid] = 0
