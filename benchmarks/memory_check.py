@@ -113,13 +113,12 @@ def _score(run: Path) -> float:
 def report(out: Path) -> str:
     from scipy import stats
 
-    scores = {m: [_score(out / ENV_ID / m / f"seed{s}") for s in SEEDS] for m in ("recurrent", "none")}
-    rec, ff = np.array(scores["recurrent"]), np.array(scores["none"])
+    rec, ff = (np.array([_score(out / ENV_ID / m / f"seed{s}") for s in SEEDS])
+               for m in ("recurrent", "none"))  # fmt: skip
     test = stats.ttest_ind(rec, ff, equal_var=False, alternative="greater")
-    passed = bool((rec > MEMORYLESS_BEST).all() and rec.mean() > ff.mean() and test.pvalue < 0.05)
-    rows = "\n".join(
-        f"| {s} | {r:.2f} | {f:.2f} |" for s, r, f in zip(SEEDS, rec, ff, strict=True)
-    )
+    above = bool((rec > MEMORYLESS_BEST).all())
+    better = bool(rec.mean() > ff.mean() and test.pvalue < 0.05)
+    rows = "\n".join(f"| {s} | {r:.2f} | {f:.2f} |" for s, r, f in zip(SEEDS, rec, ff, strict=True))
     return f"""# Memory check: recurrent SAC against feed-forward SAC on CueMemory-v0
 
 Command: `python benchmarks/memory_check.py` (plan and task in its docstring, fixed before
@@ -135,9 +134,9 @@ memoryless policy {MEMORYLESS_BEST:.0f}, a uniform random one about -26.7.
 Difference of means {rec.mean() - ff.mean():.2f}; one-sided Welch t-test (recurrent >
 feed-forward): t = {test.statistic:.2f}, p = {test.pvalue:.4f}.
 
-**{"PASS" if passed else "FAIL"}**: every recurrent seed above {MEMORYLESS_BEST:.0f}
-({"yes" if (rec > MEMORYLESS_BEST).all() else "no"}) and the recurrent mean above the
-feed-forward mean with p < 0.05 ({"yes" if rec.mean() > ff.mean() and test.pvalue < 0.05 else "no"}).
+**{"PASS" if above and better else "FAIL"}**: every recurrent seed above
+{MEMORYLESS_BEST:.0f} ({"yes" if above else "no"}) and the recurrent mean above the
+feed-forward mean with p < 0.05 ({"yes" if better else "no"}).
 
 The runs' `eval.csv` files are in `docs/results/runs_memory_check/`.
 """

@@ -1,6 +1,6 @@
 """Seed-steps per CPU-second of SAC training: SB3 against the batched engine, interleaved.
 
-    python benchmarks/sac_throughput.py [--grid paper|full] [--rounds 3] [--steps 150]
+    python benchmarks/sac_throughput.py [--grid paper|full|recurrent] [--rounds 3] [--steps 150]
         [--out docs/results/sac_throughput.md]
 
 A *seed-step* is one env step plus one gradient step of one seed (what a run of N seeds
@@ -15,7 +15,11 @@ the median over rounds and the range of the per-round ratios.
 
 Grids: ``paper``: N = 5, batch 512, fp32 and bf16, actor every step and every 2nd, plain
 and residual (2 blocks) nets. ``full``: N = 1, 5, 10 x batch 256 and 512 x the rest.
-bf16 rows are skipped, and said to be, on a CPU without native bf16. The GEMM ceiling
+``recurrent``: SB3, the batched engine (fp32, actor every 2nd update, plain nets) and
+the recurrent engine (16 segments of 50 steps, the paper's) at N = 1 and 3; the
+recurrent rows train on Hopper-mask2 (10 observation dims, method ``recurrent``), the
+others on full-state Hopper (11). bf16 rows are skipped, and said to be, on a CPU
+without native bf16. The GEMM ceiling
 (one 256-wide layer of the batch size, fp32 and bf16) is timed the same way.
 """
 
@@ -40,6 +44,7 @@ import confounded_envs  # noqa: F401
 from confounded_envs.benchmark.config import RunConfig, SACConfig
 from confounded_envs.benchmark.engines.batched import runner as batched
 from confounded_envs.benchmark.engines.batched.precision import cpu_has_bf16
+from confounded_envs.benchmark.engines.recurrent import runner as recurrent
 from confounded_envs.benchmark.envs import make_train_env
 from confounded_envs.benchmark.runner import JobContext, prepare_job
 from confounded_envs.benchmark.split_lr_sac import make_sac, without_log_folder
@@ -60,6 +65,8 @@ class Variant:
     def name(self) -> str:
         if self.engine == "sb3":
             return f"sb3 b{self.batch}"
+        if self.engine == "recurrent":
+            return f"recurrent N={self.n} 16x50 pf{self.policy_frequency}"
         net = "res2" if self.residual_blocks else "plain"
         return f"batched N={self.n} b{self.batch} {self.precision} pf{self.policy_frequency} {net}"
 
@@ -71,7 +78,7 @@ def _sac(v: Variant) -> SACConfig:
                      residual_blocks=v.residual_blocks, device="cpu")  # fmt: skip
 
 
-def _time_sb3(v: Variant, steps: int) -> float:
+def _time_sb3(v: Variant, steps: int, out: str = "") -> float:
     cfg = RunConfig(ENV, "full", 0, sac=_sac(v))
     env = make_train_env(cfg)
     model = without_log_folder(make_sac(cfg.sac, env, 0))
@@ -104,6 +111,28 @@ def _time_batched(v: Variant, steps: int, out: str) -> float:
     return rate
 
 
+def _time_recurrent(v: Variant, steps: int, out: str) -> float:
+    cfgs = [RunConfig(ENV, "recurrent", s, sac=_sac(v), engine="recurrent", out=out,
+                      eval_every=10**9, snapshot_every=10**9, total_steps=10**9)
+            for s in range(v.n)]  # fmt: skip
+    applied = recurrent.recurrent_settings("cpu")
+    jobs = [j for j in (prepare_job(c, applied) for c in cfgs) if isinstance(j, JobContext)]
+    sac, members, _ = recurrent._setup(jobs, applied)
+    seq = cfgs[0].sac
+    for t in range(1, WARM + 21):  # the same warm-up as the others'
+        recurrent._step_envs(members, recurrent._act(sac, members, t, WARM), t)
+        if t > WARM:
+            sac.update(*recurrent._batch(sac, members, seq.seq_batch, seq.seq_len))
+    start = time.process_time()
+    for t in range(WARM + 21, WARM + 21 + steps):
+        recurrent._step_envs(members, recurrent._act(sac, members, t, WARM), t)
+        sac.update(*recurrent._batch(sac, members, seq.seq_batch, seq.seq_len))
+    rate = steps * v.n / (time.process_time() - start)
+    for j in jobs:
+        j.close()
+    return rate
+
+
 def _gemm_gflops(batch: int, dtype: torch.dtype, reps: int = 200) -> float:
     a, w = torch.randn(batch, 256, dtype=dtype), torch.randn(256, 256, dtype=dtype)
     torch.mm(a, w)
@@ -114,6 +143,9 @@ def _gemm_gflops(batch: int, dtype: torch.dtype, reps: int = 200) -> float:
 
 
 def variants(grid: str, bf16: bool) -> list[Variant]:
+    if grid == "recurrent":
+        return [Variant("sb3"), *(Variant(e, n, policy_frequency=2)
+                                  for e in ("batched", "recurrent") for n in (1, 3))]  # fmt: skip
     ns, batches = ((5,), (512,)) if grid == "paper" else ((1, 5, 10), (256, 512))
     precisions = ("fp32", "bf16") if bf16 else ("fp32",)
     out = [Variant("sb3", batch=b) for b in batches]
@@ -124,7 +156,7 @@ def variants(grid: str, bf16: bool) -> list[Variant]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--grid", choices=("paper", "full"), default="paper")
+    parser.add_argument("--grid", choices=("paper", "full", "recurrent"), default="paper")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=150, help="timed training steps a trial")
     parser.add_argument("--out", default=None, help="also write the table (markdown) here")
@@ -142,11 +174,9 @@ def main(argv: list[str] | None = None) -> int:
             rng.shuffle(order)
             for v in order:
                 out = str(Path(tmp) / f"r{r}")
-                rate = (
-                    _time_sb3(v, args.steps)
-                    if v.engine == "sb3"
-                    else _time_batched(v, max(20, args.steps // v.n), out)
-                )
+                timer = {"sb3": _time_sb3, "batched": _time_batched, "recurrent": _time_recurrent}
+                steps = args.steps if v.engine == "sb3" else max(20, args.steps // v.n)
+                rate = timer[v.engine](v, steps, out)  # type: ignore[operator]
                 rates[v].append(rate)
                 print(f"round {r}: {v.name}: {rate:.1f} seed-steps/s", file=sys.stderr)
             for b in {v.batch for v in vs}:
