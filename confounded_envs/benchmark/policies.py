@@ -5,6 +5,9 @@
 
 - ``batched``: :func:`~confounded_envs.benchmark.engines.batched.policy.load_batched_policy`
   (safetensors + JSON, nothing unpickled);
+- ``recurrent``: refused, pointing to
+  :func:`~confounded_envs.benchmark.engines.recurrent.policy.load_recurrent_policy`: its
+  policy remembers the episode (``reset()``, ``reward(r)``), so it is no ``obs -> action``;
 - ``sb3``: ``SplitLRSAC.load`` of the snapshot's ``model.zip``, which **unpickles**: load
   only run folders you made (as for resuming, docs/benchmark.md).
 
@@ -88,6 +91,11 @@ def load_policy(run: str | Path, device: str = "cpu", action_space: Any = None) 
     snapshot = find_snapshot(run)
     if snapshot is None:
         raise UserError(f"{run}: no snapshot (snapshot/state.json) yet")
+    if cfg.engine == "recurrent":
+        raise UserError(
+            f"{run}: a recurrent run's policy remembers the episode, so it is no obs -> "
+            "action; load it with engines.recurrent.policy.load_recurrent_policy"
+        )
     if cfg.engine == "batched":
         from confounded_envs.benchmark.engines.batched.policy import load_batched_policy
 

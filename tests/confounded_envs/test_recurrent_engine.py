@@ -174,3 +174,30 @@ def test_seq_len_is_checked_against_the_episode_limit_given(tmp_path):
     with pytest.raises(UserError, match="longer than an episode.*give 1 to 10"):
         plan_jobs([ENV], ["recurrent"], [0],
                   _cfg(tmp_path, sac=replace(TINY_SAC, seq_len=11)))  # fmt: skip
+
+
+def test_the_loaded_policy_replays_the_logged_evaluation(tmp_path):
+    """load_recurrent_policy, reset and told each reward, earns what the run logged."""
+    from confounded_envs.benchmark.engines.recurrent.policy import load_recurrent_policy
+    from confounded_envs.benchmark.envs import make_eval_env
+    from confounded_envs.benchmark.evaluation import eval_index_of, eval_seeds
+    from confounded_envs.benchmark.policies import load_policy
+
+    cfg = _cfg(tmp_path)
+    run_job(cfg)
+    policy = load_recurrent_policy(_run_dir(cfg))
+    env = make_eval_env(ENV, "recurrent", max_episode_steps=cfg.max_episode_steps)
+    returns = []
+    for seed in eval_seeds(cfg.seed, eval_index_of(120, cfg.eval_every), cfg.eval_episodes):
+        obs, _ = env.reset(seed=seed)
+        policy.reset()
+        total, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(policy(obs))
+            policy.reward(float(r))
+            total, done = total + float(r), term or trunc
+        returns.append(total)
+    last = (_run_dir(cfg) / "eval.csv").read_text().splitlines()[-1].split(",")
+    assert [float(v) for v in last[3:]] == pytest.approx(returns, rel=1e-6)
+    with pytest.raises(UserError, match="load_recurrent_policy"):
+        load_policy(_run_dir(cfg))
