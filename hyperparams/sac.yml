@@ -14,7 +14,9 @@
 # - the zoo's own evaluation (EvalCallback, its seeds), not the protocol's fixed eval seeds.
 # Caveat: give the eval env shaping:None (--eval-env-kwargs), or the zoo's evaluations
 # score the *shaped* return (its eval env otherwise gets the training env's kwargs).
-# The header's command has not yet been run in a fresh venv (issue 22 item 8).
+# Caveat: the zoo's training logs (rollout/ep_rew_mean, monitor.csv) are the *shaped*
+# return; monitor_kwargs info_keywords=('original_return',) would also reach the unshaped
+# eval env and fail there (KeyError). Run once in a fresh venv: docs/results/zoo_smoke/.
 default: &paper
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
