@@ -29,9 +29,11 @@ It writes ``docs/results/memory_check.md`` and the runs' ``eval.csv`` files unde
 from __future__ import annotations
 
 import argparse
+import platform
 import shutil
 import sys
 from dataclasses import replace
+from datetime import date
 from pathlib import Path
 
 import gymnasium as gym
@@ -122,7 +124,8 @@ def report(out: Path) -> str:
     return f"""# Memory check: recurrent SAC against feed-forward SAC on CueMemory-v0
 
 Command: `python benchmarks/memory_check.py` (plan and task in its docstring, fixed before
-the runs). {STEPS:,} env steps, seeds {", ".join(map(str, SEEDS))}; score: the mean
+the runs), {date.today()}, {platform.machine()} {platform.processor() or "cpu"}, torch
+{torch.__version__}, one thread. {STEPS:,} env steps, seeds {", ".join(map(str, SEEDS))}; score: the mean
 return of the last {LAST_EVALS} evaluations (10 episodes each). A memory earns 0, the best
 memoryless policy {MEMORYLESS_BEST:.0f}, a uniform random one about -26.7.
 
