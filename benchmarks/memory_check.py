@@ -135,7 +135,8 @@ def report(out: Path) -> str:
 Command: `python benchmarks/memory_check.py` (plan and task in its docstring, fixed before
 the runs), {date.today()}, {_cpu()}, torch {torch.__version__}, one thread.
 {STEPS:,} env steps, seeds {", ".join(map(str, SEEDS))}; score: the mean return of the last
-{LAST_EVALS} evaluations (10 episodes each). A memory earns 0, the best memoryless policy {MEMORYLESS_BEST:.0f}, a uniform random one about -26.7.
+{LAST_EVALS} evaluations (10 episodes each). A memory earns 0, the best memoryless
+policy {MEMORYLESS_BEST:.0f}, a uniform random one about -26.7.
 
 | seed | recurrent | feed-forward (`none`, batched) |
 |---|---|---|
