@@ -39,12 +39,12 @@ notes: |
   Walker2d, Ant and Relocate).
 
   Cost (benchmarks/sac_throughput.py --grid recurrent, docs/results/
-  sac_throughput_recurrent.md): the recurrent engine trains about 7.8 seed-steps per
-  CPU-second on this 2-core AVX2 machine against about 40 for the batched feed-forward
-  engine, because its encoders step 51 times a segment and its heads see 16 x 50 = 800
-  transitions. The evidence budget, 3 x 300,000 seed-steps, would be about 32 CPU-hours,
-  over the issue's 10. So the budget is 80,000 steps: 3 x 80,000 / 7.8 is about 8.5
-  CPU-hours, and the evidence run's arms are scored at the same 80,000 steps (the plan's
+  sac_throughput_recurrent.md, 3 interleaved rounds): the recurrent engine trains 9.1
+  seed-steps per CPU-second with 3 seeds stacked (7.9 with one) on this 2-core AVX2
+  machine, against 42.5 for the batched feed-forward engine and 28.9 for SB3, because its
+  encoders step 51 times a segment and its heads see 16 x 50 = 800 transitions. The
+  evidence budget, 3 x 300,000 seed-steps, would be about 27 CPU-hours, over the issue's
+  10. So the budget is 80,000 steps: 3 x 80,000 / 9.1 is about 7.3 CPU-hours, and the evidence run's arms are scored at the same 80,000 steps (the plan's
   budget caps their evaluations). Nothing here is chosen after seeing a result: the
   evidence arms' results at 80,000 are not looked at before this file is committed.
 

@@ -33,7 +33,13 @@ from confounded_envs.benchmark.policies import read_run_config
 from confounded_envs.benchmark.snapshots import find_snapshot
 from confounded_envs.errors import UserError
 
-__all__ = ["BatchedPolicy", "load_batched_policy", "to_env"]
+__all__ = [
+    "BatchedPolicy",
+    "load_batched_policy",
+    "to_env",
+    "read_snapshot",
+    "checked_action_space",
+]
 
 
 def to_env(action: np.ndarray, space: Any) -> np.ndarray:
@@ -81,6 +87,33 @@ def _action_space(cfg: RunConfig) -> Any:
         env.close()
 
 
+def read_snapshot(
+    run: Path, engine: str
+) -> tuple[RunConfig, dict[str, Any], dict[str, Any], dict[str, torch.Tensor]]:
+    """A stacked engine's run folder: its config (parsed and raw), and its newest complete
+    snapshot's state and tensors (the batched and the recurrent policies' loaders).
+
+    Raises:
+        UserError: no ``config.json``, another engine's run, or no snapshot yet.
+    """
+    cfg, raw = read_run_config(run)
+    if cfg.engine != engine:
+        raise UserError(f"{run}: trained by engine {cfg.engine!r}, not {engine!r}")
+    snapshot = find_snapshot(run)
+    if snapshot is None:
+        raise UserError(f"{run}: no snapshot (snapshot/state.json) yet")
+    state = json.loads((snapshot / "state.json").read_text())
+    return cfg, raw, state, load_file(str(snapshot / LEARNER_FILE))
+
+
+def checked_action_space(run: Path, cfg: RunConfig, space: Any, act_dim: int) -> Any:
+    """``space`` (default: the run's eval env's), refused unless it has ``act_dim`` dims."""
+    space = _action_space(cfg) if space is None else space
+    if int(np.prod(space.shape)) != act_dim:
+        raise UserError(f"{run}: the actor gives {act_dim} actions, the action space {space}")
+    return space
+
+
 def load_batched_policy(
     run: str | Path,
     action_space: Any = None,
@@ -100,18 +133,9 @@ def load_batched_policy(
             snapshot, or an action space of another size than the nets'.
     """
     run = Path(run)
-    cfg, raw = read_run_config(run)
-    if cfg.engine != "batched":
-        raise UserError(f"{run}: trained by engine {cfg.engine!r}, not 'batched'")
-    snapshot = find_snapshot(run)
-    if snapshot is None:
-        raise UserError(f"{run}: no snapshot (snapshot/state.json) yet")
-    state = json.loads((snapshot / "state.json").read_text())
-    tensors = load_file(str(snapshot / LEARNER_FILE))
+    cfg, raw, state, tensors = read_snapshot(run, "batched")
     obs_dim, act_dim = _dims(run, tensors, bool(cfg.sac.residual_blocks))
-    space = _action_space(cfg) if action_space is None else action_space
-    if int(np.prod(space.shape)) != act_dim:
-        raise UserError(f"{run}: the actor gives {act_dim} actions, the action space {space}")
+    space = checked_action_space(run, cfg, action_space, act_dim)
     dev = torch.device(device)
     applied = raw.get("engine_applied", {}).get("precision_applied", cfg.precision)
     prec = resolve_precision(precision or applied, dev)

@@ -12,8 +12,9 @@ that never stopped.
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 import torch
@@ -22,13 +23,18 @@ from confounded_envs.benchmark.engines.batched.buffer import FIELDS, ReplayBuffe
 from confounded_envs.benchmark.engines.batched.policy import to_env
 from confounded_envs.benchmark.engines.batched.precision import resolve_precision
 from confounded_envs.benchmark.engines.batched.sac import BatchedSAC, SACHyper
-from confounded_envs.benchmark.engines.batched.snapshot import delete_buffer, load_seed, save_seed
+from confounded_envs.benchmark.engines.batched.snapshot import (
+    StackedLearner,
+    delete_buffer,
+    load_seed,
+    save_seed,
+)
 from confounded_envs.benchmark.evaluation import eval_index_of, eval_seeds, resume_seed
 from confounded_envs.benchmark.runner import JobContext
 from confounded_envs.benchmark.tensorboard import LOSS_EVERY
 from confounded_envs.errors import UserError
 
-__all__ = ["run_batched", "engine_settings", "resolve_device"]
+__all__ = ["run_batched", "engine_settings", "resolve_device", "start_members", "common_start"]
 
 _BUFFER_RNG_TAG = 0xB0F  # the seed's numpy stream (warm-up actions, batch indices)
 
@@ -60,6 +66,7 @@ class _Seed:
     shaping_sq: float = 0.0  # sum of squared shaping terms (TensorBoard's shaping std)
     length: int = 0
     episodes: int = 0
+    start: int = 0  # the step it continues from (0: a fresh run)
 
     def reset(self, seed: int | None) -> None:
         self.obs, _ = self.job.env.reset(seed=seed)
@@ -69,6 +76,9 @@ class _Seed:
     def end_episode(self, t: int) -> None:
         self.job.log_episode(t, self.episodes, self.ret, self.length, self.shaped, self.shaping_sq)
         self.episodes += 1
+
+
+_S = TypeVar("_S", bound=_Seed)
 
 
 def _dims(jobs: Sequence[JobContext]) -> tuple[int, int]:
@@ -92,25 +102,38 @@ def _setup(
     seeds = [j.cfg.seed for j in jobs]
     sac = BatchedSAC(obs_dim, act_dim, seeds, _hyper(jobs), applied["device"],
                      applied["precision_applied"])  # fmt: skip
+    members = start_members(jobs, sac, lambda job, rng: _Seed(job, ReplayBuffer(
+        obs_dim, act_dim, cfg.sac.buffer_size, rng)))  # fmt: skip
+    return sac, members, common_start(members)
+
+
+def start_members(
+    jobs: Sequence[JobContext], sac: StackedLearner, make: Callable[..., _S]
+) -> list[_S]:
+    """Each job's loop member ``make(job, rng)`` (``rng``: the seed's numpy stream), fresh
+    or restored from its snapshot into slot ``i`` of ``sac``, its envs reset as a resume
+    does (the batched and the recurrent engines' start alike)."""
     members = []
-    starts = set()
     for i, job in enumerate(jobs):
-        rng = np.random.default_rng([_BUFFER_RNG_TAG, job.cfg.seed])
-        member = _Seed(job, ReplayBuffer(obs_dim, act_dim, cfg.sac.buffer_size, rng))
+        member = make(job, np.random.default_rng([_BUFFER_RNG_TAG, job.cfg.seed]))
         if job.snapshot is None:
-            starts.add(0)
             member.reset(job.cfg.seed)
         else:
             state = load_seed(job.writer.dir, sac, i, member.buffer)
             job.writer.truncate(state["timesteps"])
-            job.result.resumed_from = state["timesteps"]
+            job.result.resumed_from = member.start = state["timesteps"]
             member.episodes = state["episodes"]
-            starts.add(state["timesteps"])
             member.reset(resume_seed(job.cfg.seed, state["timesteps"]))
         members.append(member)
+    return members
+
+
+def common_start(members: Sequence[_Seed]) -> int:
+    """The step the process's seeds continue from (lockstep: one for all of them)."""
+    starts = {m.start for m in members}
     if len(starts) != 1:
-        raise UserError(f"the seeds of one batched process must resume at one step, got {starts}")
-    return sac, members, starts.pop()
+        raise UserError(f"the seeds of one process must resume at one step, got {starts}")
+    return starts.pop()
 
 
 def _actions(sac: BatchedSAC, members: list[_Seed], t: int, warmup: int) -> np.ndarray:

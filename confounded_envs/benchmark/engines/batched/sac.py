@@ -28,7 +28,7 @@ from confounded_envs.benchmark.engines.batched.precision import autocast
 if TYPE_CHECKING:
     from confounded_envs.benchmark.config import SACConfig
 
-__all__ = ["SACHyper", "BatchedSAC", "seed_generator"]
+__all__ = ["SACHyper", "BatchedSAC", "seed_generator", "polyak"]
 
 
 @dataclass(frozen=True)
@@ -157,8 +157,12 @@ class BatchedSAC:
             self.critic.requires_grad_(True)
         return actor_loss.detach()
 
-    @torch.no_grad()
     def _polyak(self) -> None:
-        tau = self.hyper.tau
-        for p, t in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
-            t.mul_(1 - tau).add_(p, alpha=tau)
+        polyak(self.critic, self.critic_target, self.hyper.tau)
+
+
+@torch.no_grad()
+def polyak(net: torch.nn.Module, target: torch.nn.Module, tau: float) -> None:
+    """``target <- (1 - tau) target + tau net``, parameter by parameter."""
+    for p, t in zip(net.parameters(), target.parameters(), strict=True):
+        t.mul_(1 - tau).add_(p, alpha=tau)

@@ -17,21 +17,21 @@ each step, as the engine's evaluation does::
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
 
 from confounded_envs.benchmark.config import RunConfig
-from confounded_envs.benchmark.engines.batched.policy import _action_space, to_env
+from confounded_envs.benchmark.engines.batched.policy import (
+    checked_action_space,
+    read_snapshot,
+    to_env,
+)
 from confounded_envs.benchmark.engines.batched.sac import SACHyper
 from confounded_envs.benchmark.engines.batched.snapshot import LEARNER_FILE, load_seed_tensors
 from confounded_envs.benchmark.engines.recurrent.sac import RecurrentSAC, step_input
-from confounded_envs.benchmark.policies import read_run_config
-from confounded_envs.benchmark.snapshots import find_snapshot
 from confounded_envs.errors import UserError
 
 __all__ = ["RecurrentPolicy", "load_recurrent_policy"]
@@ -85,21 +85,12 @@ def load_recurrent_policy(
             space of another size than the nets'.
     """
     run = Path(run)
-    cfg, _ = read_run_config(run)
-    if cfg.engine != "recurrent":
-        raise UserError(f"{run}: trained by engine {cfg.engine!r}, not 'recurrent'")
-    snapshot = find_snapshot(run)
-    if snapshot is None:
-        raise UserError(f"{run}: no snapshot (snapshot/state.json) yet")
-    state = json.loads((snapshot / "state.json").read_text())
-    tensors = load_file(str(snapshot / LEARNER_FILE))
+    cfg, _, state, tensors = read_snapshot(run, "recurrent")
     if "actor.encoder.embed.weight" not in tensors:
         raise UserError(f"{run}: {LEARNER_FILE} has no recurrent actor (not this engine's)")
     act_dim = int(tensors["actor.head.net.output.weight"].shape[-1]) // 2
     obs_dim = int(tensors["actor.encoder.embed.weight"].shape[0]) - act_dim - 1
-    space = _action_space(cfg) if action_space is None else action_space
-    if int(np.prod(space.shape)) != act_dim:
-        raise UserError(f"{run}: the actor gives {act_dim} actions, the action space {space}")
+    space = checked_action_space(run, cfg, action_space, act_dim)
     sac = RecurrentSAC(obs_dim, act_dim, [cfg.seed], SACHyper.from_config(cfg.sac), device)
     load_seed_tensors(sac, 0, tensors, state)
     return RecurrentPolicy(sac, obs_dim, space, cfg, int(state["timesteps"]))

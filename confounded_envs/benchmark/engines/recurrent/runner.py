@@ -25,20 +25,19 @@ from confounded_envs.benchmark.engines.batched.runner import (
     _log_losses,
     _Seed,
     _snapshot,
+    common_start,
     resolve_device,
+    start_members,
 )
 from confounded_envs.benchmark.engines.batched.sac import SACHyper
-from confounded_envs.benchmark.engines.batched.snapshot import delete_buffer, load_seed
+from confounded_envs.benchmark.engines.batched.snapshot import delete_buffer
 from confounded_envs.benchmark.engines.recurrent.buffer import SequenceBuffer
 from confounded_envs.benchmark.engines.recurrent.sac import RecurrentSAC, step_input
-from confounded_envs.benchmark.evaluation import eval_index_of, eval_seeds, resume_seed
+from confounded_envs.benchmark.evaluation import eval_index_of, eval_seeds
 from confounded_envs.benchmark.runner import JobContext
 from confounded_envs.benchmark.tensorboard import LOSS_EVERY
-from confounded_envs.errors import UserError
 
 __all__ = ["run_recurrent", "recurrent_settings"]
-
-_BUFFER_RNG_TAG = 0xB0F  # as the batched engine's: warm-up actions, segment starts
 
 
 def recurrent_settings(device: str) -> dict[str, str]:
@@ -82,24 +81,9 @@ def _setup(
     cfg = jobs[0].cfg
     sac = RecurrentSAC(obs_dim, act_dim, [j.cfg.seed for j in jobs],
                        SACHyper.from_config(cfg.sac), applied["device"])  # fmt: skip
-    members, starts = [], set()
-    for i, job in enumerate(jobs):
-        rng = np.random.default_rng([_BUFFER_RNG_TAG, job.cfg.seed])
-        member = _Memory(job, SequenceBuffer(obs_dim, act_dim, cfg.sac.buffer_size, rng))
-        if job.snapshot is None:
-            starts.add(0)
-            member.reset(job.cfg.seed)
-        else:
-            state = load_seed(job.writer.dir, sac, i, member.buffer)
-            job.writer.truncate(state["timesteps"])
-            job.result.resumed_from = state["timesteps"]
-            member.episodes = state["episodes"]
-            starts.add(state["timesteps"])
-            member.reset(resume_seed(job.cfg.seed, state["timesteps"]))
-        members.append(member)
-    if len(starts) != 1:
-        raise UserError(f"the seeds of one recurrent process must resume at one step, got {starts}")
-    return sac, members, starts.pop()
+    members = start_members(jobs, sac, lambda job, rng: _Memory(job, SequenceBuffer(
+        obs_dim, act_dim, cfg.sac.buffer_size, rng)))  # fmt: skip
+    return sac, members, common_start(members)
 
 
 def _act(sac: RecurrentSAC, members: list[_Memory], t: int, warmup: int) -> np.ndarray:

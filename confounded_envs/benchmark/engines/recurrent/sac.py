@@ -29,7 +29,7 @@ from collections.abc import Sequence
 
 import torch
 
-from confounded_envs.benchmark.engines.batched.sac import SACHyper, seed_generator
+from confounded_envs.benchmark.engines.batched.sac import SACHyper, polyak, seed_generator
 from confounded_envs.benchmark.engines.recurrent.nets import (
     RecurrentActor,
     RecurrentCritic,
@@ -173,8 +173,5 @@ class RecurrentSAC:
         # critic's encoder; the next critic update starts with zero_grad.
         return actor_loss.detach()
 
-    @torch.no_grad()
     def _polyak(self) -> None:
-        tau = self.hyper.tau
-        for p, t in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
-            t.mul_(1 - tau).add_(p, alpha=tau)
+        polyak(self.critic, self.critic_target, self.hyper.tau)
