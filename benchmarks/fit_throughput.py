@@ -441,7 +441,7 @@ WHAT_IS_TIMED = [
     "model on the 25 alternatives every step.",
     "- phase 2 authors': `train_critic` per minibatch (causal target, b as the best reward, "
     "max over the alternatives, Polyak every 3 steps): per step the policy, the state-delta "
-    "and the reward model on 25 x batch rows, the two target critics on 26 x batch rows, "
+    "and the reward model on 26 x batch rows, the two target critics on 26 x batch rows, "
     "then two 4x128 critics updated one after the other.",
 ]
 
