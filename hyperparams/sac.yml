@@ -15,8 +15,9 @@
 # Caveat: give the eval env shaping:None (--eval-env-kwargs), or the zoo's evaluations
 # score the *shaped* return (its eval env otherwise gets the training env's kwargs).
 # Caveat: the zoo's training logs (rollout/ep_rew_mean, monitor.csv) are the *shaped*
-# return; monitor_kwargs info_keywords=('original_return',) would also reach the unshaped
-# eval env and fail there (KeyError). Run once in a fresh venv: docs/results/zoo_smoke/.
+# return; monitor_kwargs info_keywords=('original_return',) also reaches the eval env, so
+# give it a zero potential (--eval-env-kwargs shaping:"lambda obs: 0.0"), not shaping:None
+# (KeyError there). Run in a fresh venv: docs/results/zoo_smoke/ (README: the recipe).
 default: &paper
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
