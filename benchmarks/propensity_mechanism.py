@@ -71,12 +71,37 @@ def p_of(sigma: float, cfg: CausalConfig, n: int, seed: int = 0, mean: float = 0
     return p.numpy()
 
 
+def box_mass(
+    sigma: float, cfg: CausalConfig, n: int, seed: int = 0, mean: float = 0.0
+) -> np.ndarray:
+    """Theorem 1's weight read for a continuous policy: the probability that the policy's
+    action falls within ``min_action_gap`` of the taken one in every dim (the box the push
+    keeps the alternatives out of), for ``n`` taken actions drawn from the policy."""
+    policy = FixedPolicy(sigma, mean)
+    gen = torch.Generator().manual_seed(seed)
+    x, _ = policy.sample(torch.zeros(n, 1), generator=gen)
+    lo = torch.atanh((x - cfg.min_action_gap).clamp(-1 + 1e-6, 1 - 1e-6))
+    hi = torch.atanh((x + cfg.min_action_gap).clamp(-1 + 1e-6, 1 - 1e-6))
+    normal = torch.distributions.Normal(mean, sigma)
+    return (normal.cdf(hi) - normal.cdf(lo)).prod(-1).numpy()
+
+
 def unclamped_median(a: int = ACT_DIM, k: int = 25, n: int = 200_000, seed: int = 1) -> float:
     """The median of ``sigmoid(-(|e|^2 - mean_k |e_k|^2) / 2)`` (no clamp, no push, no tanh)."""
     rng = np.random.default_rng(seed)
     e = rng.chisquare(a, n)
     ek = rng.chisquare(a, (k, n)).mean(0)
     return float(np.median(1 / (1 + np.exp((e - ek) / 2))))
+
+
+def box_rows(cfg: CausalConfig, n: int) -> list[str]:
+    rows = []
+    for sigma in SIGMAS:
+        m, p = box_mass(sigma, cfg, n), p_of(sigma, cfg, n)
+        q = np.quantile(m, [0.1, 0.5, 0.9])
+        rows.append(f"| {sigma:g} | {q[0]:.3f} | {q[1]:.3f} | {q[2]:.3f} | "
+                    f"{np.median(p):.3f} | {np.mean(p > m):.1%} |")  # fmt: skip
+    return rows
 
 
 def table(n: int) -> str:
@@ -102,6 +127,13 @@ def table(n: int) -> str:
         "| setting | sigma | p 10% | p median | p 90% | p mean | p = 0.5 exactly |",
         "|---|---:|---:|---:|---:|---:|---:|",
         *rows,
+        "",
+        f"Theorem 1's weight read as the policy's mass in the box of radius "
+        f"min_action_gap = {base.min_action_gap} around the taken action (every dim):",
+        "",
+        "| sigma | box mass 10% | median | 90% | paper's p median | p > box mass |",
+        "|---:|---:|---:|---:|---:|---:|",
+        *box_rows(base, n),
         "",
         f"Without clamp and push (and the tanh), the median is "
         f"{unclamped_median():.3f} (Monte Carlo of the formula; "
