@@ -338,14 +338,15 @@ def engines_for(engine: str | None, methods: list[str]) -> dict[str, list[str]]:
     ``auto``: the batched engine, but SB3 for the arms only it runs
     (:data:`SB3_ONLY_ARMS`); ``None``: :data:`DEFAULT_ENGINE`; any other value: that
     engine for the other arms."""
+    given, engine = engine, engine or DEFAULT_ENGINE  # the default may itself be "auto"
     out: dict[str, list[str]] = {}
     for m in methods:
-        if m in ENGINE_OF_ARM and engine in (None, "auto"):
+        if m in ENGINE_OF_ARM and (given is None or engine == "auto"):
             e = ENGINE_OF_ARM[m]
         elif engine == "auto":
             e = "sb3" if m in SB3_ONLY_ARMS else "batched"
         else:
-            e = engine or DEFAULT_ENGINE
+            e = engine
         out.setdefault(e, []).append(m)
     return out
 
