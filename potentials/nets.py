@@ -44,6 +44,10 @@ def export_sequential(net: nn.Sequential, prefix: str) -> dict[str, np.ndarray]:
     return out
 
 
+EVAL_CHUNK = 1024
+"""rows a no-grad :class:`HeadsMLP` call evaluates at a time (0: all at once)"""
+
+
 class HeadsMLP(nn.Module):
     """K ReLU MLPs with scalar outputs, evaluated together: ``(B, D) -> (K, B)``.
 
@@ -77,6 +81,16 @@ class HeadsMLP(nn.Module):
         (no speed-up); casting the weights (~100k numbers) per call costs little.
         Only for no-grad evaluation (the causal targets).
         """
+        if not torch.is_grad_enabled() and EVAL_CHUNK and len(x) > EVAL_CHUNK:
+            # Why chunks: the causal target's 26 x 1028 rows through 4 layers of 128 leave
+            # the caches; 1024-row pieces with in-place ReLUs ran 1.32x faster per CPU-second
+            # (docs/performance.md). Only without grad: the chunks' graphs would cost more.
+            parts = [self._forward(x[i : i + EVAL_CHUNK], dtype, inplace=True)
+                     for i in range(0, len(x), EVAL_CHUNK)]  # fmt: skip
+            return torch.cat(parts, dim=1)
+        return self._forward(x, dtype, inplace=False)
+
+    def _forward(self, x: torch.Tensor, dtype: torch.dtype | None, inplace: bool) -> torch.Tensor:
         h = x.unsqueeze(0).expand(self.heads, *x.shape)
         if dtype is not None:
             h = h.to(dtype).contiguous()
@@ -86,7 +100,7 @@ class HeadsMLP(nn.Module):
                 w, b = w.to(dtype), b.to(dtype)
             h = torch.baddbmm(b, h, w)
             if i < n - 1:
-                h = torch.relu(h)
+                h = h.relu_() if inplace else torch.relu(h)
         return h.squeeze(-1).float() if dtype is not None else h.squeeze(-1)
 
     def export(self, names: list[str]) -> dict[str, np.ndarray]:
