@@ -34,7 +34,10 @@ from confounded_envs.benchmark.runner import JobContext
 from confounded_envs.benchmark.tensorboard import LOSS_EVERY
 from confounded_envs.errors import UserError
 
-__all__ = ["run_batched", "engine_settings", "resolve_device", "start_members", "common_start"]
+__all__ = [
+    "run_batched", "engine_settings", "resolve_device", "start_members", "common_start",
+    "log_evals",
+]  # fmt: skip
 
 _BUFFER_RNG_TAG = 0xB0F  # the seed's numpy stream (warm-up actions, batch indices)
 
@@ -185,13 +188,20 @@ def _evaluate(sac: BatchedSAC, members: list[_Seed], t: int, progress: str) -> N
                 obs[i], r, term, trunc, info = env.step(to_env(actions[i], env.action_space))
                 returns[i, k] += float(info.get("original_reward", r))
                 live[i] = not (term or trunc)
+    log_evals(members, returns, t, progress, "batched")
+
+
+def log_evals(
+    members: Sequence[_Seed], returns: np.ndarray, t: int, progress: str, engine: str
+) -> None:
+    """Each seed's eval returns at step ``t`` to its CSV (and a line with ``--progress log``)."""
     for m, r in zip(members, returns, strict=True):
         m.job.log_eval(t, r)
     if progress == "log":
         means = " ".join(f"{r.mean():.1f}" for r in returns)
         tags = ",".join(str(m.job.cfg.seed) for m in members)
-        print(f"[{cfg.env_id} batched seeds {tags}] step {t}: eval returns {means}",
-              file=sys.stderr, flush=True)  # fmt: skip
+        print(f"[{members[0].job.cfg.env_id} {engine} seeds {tags}] step {t}: eval returns "
+              f"{means}", file=sys.stderr, flush=True)  # fmt: skip
 
 
 def _snapshot(sac: BatchedSAC, members: list[_Seed], t: int) -> None:

@@ -16,7 +16,8 @@ seed learns as it would alone. Each seed draws its policy noise from its own
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -28,7 +29,7 @@ from confounded_envs.benchmark.engines.batched.precision import autocast
 if TYPE_CHECKING:
     from confounded_envs.benchmark.config import SACConfig
 
-__all__ = ["SACHyper", "BatchedSAC", "seed_generator", "polyak"]
+__all__ = ["SACHyper", "BatchedSAC", "seed_generator", "polyak", "frozen", "descend"]
 
 
 @dataclass(frozen=True)
@@ -132,9 +133,7 @@ class BatchedSAC:
                 )
             q = self.critic(obs, batch["action"])
             critic_loss = 0.5 * (q - y.unsqueeze(1)).pow(2).mean(-1).sum(1)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.sum().backward()
-        self.critic_opt.step()
+        descend(self.critic_opt, critic_loss)
         losses = {"critic_loss": critic_loss.detach()}
         if self.updates % h.policy_frequency == 0:
             losses["actor_loss"] = self._update_actor(obs, b)
@@ -144,21 +143,33 @@ class BatchedSAC:
 
     def _update_actor(self, obs: torch.Tensor, b: int) -> torch.Tensor:
         h = self.hyper
-        self.critic.requires_grad_(False)  # only the actor's gradient is needed
-        try:
+        with frozen(self.critic):  # only the actor's gradient is needed
             with autocast(self.precision, self.device):
                 a, logp = self.actor.sample(obs, self.noise(b))
                 q_pi = self.critic(obs, a).min(dim=1).values
                 actor_loss = (h.alpha * logp - q_pi).mean(-1)
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.sum().backward()
-            self.actor_opt.step()
-        finally:
-            self.critic.requires_grad_(True)
+            descend(self.actor_opt, actor_loss)
         return actor_loss.detach()
 
     def _polyak(self) -> None:
         polyak(self.critic, self.critic_target, self.hyper.tau)
+
+
+@contextmanager
+def frozen(net: torch.nn.Module) -> Iterator[None]:
+    """``net``'s parameters need no gradient inside (the critic in the actor's step)."""
+    net.requires_grad_(False)
+    try:
+        yield
+    finally:
+        net.requires_grad_(True)
+
+
+def descend(opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    """One optimizer step on the seeds' summed loss (each seed gets its own gradient)."""
+    opt.zero_grad(set_to_none=True)
+    loss.sum().backward()
+    opt.step()
 
 
 @torch.no_grad()

@@ -12,7 +12,6 @@ already knows the episode so far. A gradient step samples ``seq_batch`` segments
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -26,6 +25,7 @@ from confounded_envs.benchmark.engines.batched.runner import (
     _Seed,
     _snapshot,
     common_start,
+    log_evals,
     resolve_device,
     start_members,
 )
@@ -149,13 +149,7 @@ def _evaluate(sac: RecurrentSAC, members: list[_Memory], t: int, progress: str) 
                 prev_r[i, 0] = float(r)
                 returns[i, k] += float(info.get("original_reward", r))
                 live[i] = not (term or trunc)
-    for m, r in zip(members, returns, strict=True):
-        m.job.log_eval(t, r)
-    if progress == "log":
-        means = " ".join(f"{r.mean():.1f}" for r in returns)
-        tags = ",".join(str(m.job.cfg.seed) for m in members)
-        print(f"[{cfg.env_id} recurrent seeds {tags}] step {t}: eval returns {means}",
-              file=sys.stderr, flush=True)  # fmt: skip
+    log_evals(members, returns, t, progress, "recurrent")
 
 
 def run_recurrent(

@@ -29,7 +29,13 @@ from collections.abc import Sequence
 
 import torch
 
-from confounded_envs.benchmark.engines.batched.sac import SACHyper, polyak, seed_generator
+from confounded_envs.benchmark.engines.batched.sac import (
+    SACHyper,
+    descend,
+    frozen,
+    polyak,
+    seed_generator,
+)
 from confounded_envs.benchmark.engines.recurrent.nets import (
     RecurrentActor,
     RecurrentCritic,
@@ -159,16 +165,11 @@ class RecurrentSAC:
     def _update_actor(
         self, ha: torch.Tensor, hc: torch.Tensor, m: torch.Tensor, count: torch.Tensor
     ) -> torch.Tensor:
-        self.critic.requires_grad_(False)  # only the actor's gradient is needed
-        try:
+        with frozen(self.critic):  # only the actor's gradient is needed
             a, logp = self.actor.head.sample(ha, self.noise(ha.shape[1]))
             q_pi = self.critic.heads(hc, a).min(dim=1).values
             actor_loss = ((self.hyper.alpha * logp - q_pi) * m).sum(-1) / count
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.sum().backward()
-            self.actor_opt.step()
-        finally:
-            self.critic.requires_grad_(True)
+            descend(self.actor_opt, actor_loss)
         # The pass through the shared encoder stack also left (zero) gradients on the
         # critic's encoder; the next critic update starts with zero_grad.
         return actor_loss.detach()
