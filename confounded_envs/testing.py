@@ -1,6 +1,8 @@
-"""Testing helpers: random-weight potential checkpoints, in the real checkpoint format.
+"""Testing helpers: random-weight potential checkpoints, in the real checkpoint format,
+and the record of a benchmark run folder that a bit-identical rerun must match.
 
-For tests (ours and users') that need a checkpoint without training one.
+For tests (ours and users') that need a checkpoint without training one, or that check
+that a resumed (or differently grouped) run equals an uninterrupted one.
 
 Example:
     >>> from confounded_envs.testing import write_random_checkpoint
@@ -18,7 +20,7 @@ from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
 from confounded_envs.errors import UserError
 from confounded_envs.ids import parse_confounded_id
 
-__all__ = ["random_mlp", "write_random_checkpoint"]
+__all__ = ["random_mlp", "write_random_checkpoint", "run_record", "assert_same_run"]
 
 
 def random_mlp(rng: np.random.Generator, prefix: str, sizes: list[int]) -> dict[str, np.ndarray]:
@@ -75,3 +77,35 @@ def write_random_checkpoint(
     )
     weights, _ = save_checkpoint(path, tensors, meta)
     return weights
+
+
+def run_record(run: str | Path) -> dict[str, object]:
+    """What a batched or recurrent run folder holds that a bit-identical rerun must match:
+    ``eval.csv`` and ``train.csv``, the newest snapshot's tensors (weights, Adam's moments,
+    the torch stream) and its state (steps, episodes, the numpy stream; not the names of
+    the buffer's chunks, which depend on when snapshots were taken)."""
+    import json
+
+    from safetensors.torch import load_file
+
+    d = Path(run)
+    out: dict[str, object] = {n: (d / n).read_text() for n in ("eval.csv", "train.csv")}
+    out.update(load_file(str(d / "snapshot" / "learner.safetensors")))
+    state = json.loads((d / "snapshot" / "state.json").read_text())
+    out["state"] = {k: v for k, v in state.items() if k != "buffer_chunks"}
+    return out
+
+
+def assert_same_run(a: dict[str, object], b: dict[str, object]) -> None:
+    """Two :func:`run_record` s are equal, tensors bit for bit.
+
+    Raises:
+        AssertionError: naming the first entry that differs.
+    """
+    import torch
+
+    assert a.keys() == b.keys(), sorted(set(a) ^ set(b))
+    for k in a:
+        x, y = a[k], b[k]
+        same = torch.equal(x, y) if isinstance(x, torch.Tensor) else x == y  # type: ignore[arg-type]
+        assert same, f"{k} differs"

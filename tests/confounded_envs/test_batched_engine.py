@@ -6,8 +6,6 @@ import json
 from dataclasses import replace
 
 import pytest
-import torch
-from safetensors.torch import load_file
 
 import confounded_envs  # noqa: F401
 from confounded_envs.benchmark.cli import main
@@ -15,6 +13,7 @@ from confounded_envs.benchmark.config import RunConfig, SACConfig
 from confounded_envs.benchmark.engines import make_units, run_job, run_unit
 from confounded_envs.benchmark.engines.batched.sac import BatchedSAC
 from confounded_envs.errors import UserError
+from confounded_envs.testing import assert_same_run, run_record
 
 ENV = "ConfoundedHopper-v5-mask2"
 TINY_SAC = SACConfig(batch_size=16, net_arch=[16, 16], buffer_size=2_000, learning_starts=40)
@@ -45,21 +44,7 @@ def _run_dir(cfg: RunConfig):
 
 
 def _files(cfg: RunConfig) -> dict[str, object]:
-    d = _run_dir(cfg)
-    out: dict[str, object] = {n: (d / n).read_text() for n in ("eval.csv", "train.csv")}
-    out.update(load_file(str(d / "snapshot" / "learner.safetensors")))
-    state = json.loads((d / "snapshot" / "state.json").read_text())
-    out["state"] = {k: v for k, v in state.items() if k != "buffer_chunks"}
-    return out
-
-
-def _assert_same(a: dict[str, object], b: dict[str, object]) -> None:
-    assert a.keys() == b.keys()
-    for k in a:
-        if isinstance(a[k], torch.Tensor):
-            assert torch.equal(a[k], b[k]), k  # type: ignore[arg-type]
-        else:
-            assert a[k] == b[k], k
+    return run_record(_run_dir(cfg))
 
 
 def test_batched_run_writes_the_protocols_run_folder(tmp_path):
@@ -85,7 +70,7 @@ def test_seed_alone_and_among_others_give_identical_runs(tmp_path):
     among.append(_cfg(tmp_path, seed=1, method="causal", name="among"))  # other arm, same size
     results = run_unit(among)
     assert [r.status for r in results] == ["finished"] * 4
-    _assert_same(_files(alone), _files(among[1]))
+    assert_same_run(_files(alone), _files(among[1]))
 
 
 def test_killed_run_resumes_bit_identically(tmp_path, monkeypatch):
@@ -107,7 +92,7 @@ def test_killed_run_resumes_bit_identically(tmp_path, monkeypatch):
     monkeypatch.setattr(BatchedSAC, "update", real)
     res = run_job(killed)
     assert res.resumed_from == 100
-    _assert_same(_files(straight), _files(killed))
+    assert_same_run(_files(straight), _files(killed))
 
 
 def test_extending_a_run_whose_buffer_is_gone_says_so(tmp_path):

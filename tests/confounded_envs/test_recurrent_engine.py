@@ -8,7 +8,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-import torch
 from safetensors.torch import load_file
 
 import confounded_envs  # noqa: F401
@@ -18,6 +17,7 @@ from confounded_envs.benchmark.engines import make_units, run_job, run_unit
 from confounded_envs.benchmark.engines.recurrent.sac import RecurrentSAC
 from confounded_envs.benchmark.plan import plan_jobs
 from confounded_envs.errors import UserError
+from confounded_envs.testing import assert_same_run, run_record
 
 ENV = "ConfoundedHopper-v5-mask2"
 TINY_SAC = SACConfig(net_arch=[16, 16], buffer_size=2_000, learning_starts=40, seq_len=6,
@@ -36,21 +36,7 @@ def _run_dir(cfg: RunConfig) -> Path:
 
 
 def _files(cfg: RunConfig) -> dict[str, object]:
-    d = _run_dir(cfg)
-    out: dict[str, object] = {n: (d / n).read_text() for n in ("eval.csv", "train.csv")}
-    out.update(load_file(str(d / "snapshot" / "learner.safetensors")))
-    state = json.loads((d / "snapshot" / "state.json").read_text())
-    out["state"] = {k: v for k, v in state.items() if k != "buffer_chunks"}
-    return out
-
-
-def _assert_same(a: dict[str, object], b: dict[str, object]) -> None:
-    assert a.keys() == b.keys()
-    for k in a:
-        if isinstance(a[k], torch.Tensor):
-            assert torch.equal(a[k], b[k]), k  # type: ignore[arg-type]
-        else:
-            assert a[k] == b[k], k
+    return run_record(_run_dir(cfg))
 
 
 def test_recurrent_run_writes_the_protocols_run_folder(tmp_path):
@@ -111,7 +97,7 @@ def test_seed_alone_and_among_others_give_identical_runs(tmp_path):
     run_unit([alone])
     among = [_cfg(tmp_path, seed=s, name="among") for s in (0, 3)]
     assert [r.status for r in run_unit(among)] == ["finished"] * 2
-    _assert_same(_files(alone), _files(among[1]))
+    assert_same_run(_files(alone), _files(among[1]))
 
 
 def test_killed_run_resumes_bit_identically(tmp_path, monkeypatch):
@@ -133,7 +119,7 @@ def test_killed_run_resumes_bit_identically(tmp_path, monkeypatch):
     monkeypatch.setattr(RecurrentSAC, "update", real)
     res = run_job(killed)
     assert res.resumed_from == 80
-    _assert_same(_files(straight), _files(killed))
+    assert_same_run(_files(straight), _files(killed))
 
 
 def test_the_method_chooses_its_engine_and_units_keep_engines_apart(tmp_path, monkeypatch):
