@@ -41,11 +41,11 @@ from confounded_envs.registry import (
     fit_command,
     package_registry,
 )
-from confounded_envs.wrappers import MaskObservation, PotentialShapedReward
+from confounded_envs.wrappers import MaskObservation, PotentialShapedReward, TrueReturnInfo
 from confounded_envs.wrappers.adroit_reward import fix_adroit_reward
 from confounded_envs.wrappers.mask_observation import box_1d
 from confounded_envs.wrappers.shaping import check_pbrs_args
-from confounded_envs.wrappers.vector import VectorPotentialShapedReward
+from confounded_envs.wrappers.vector import VectorPotentialShapedReward, VectorTrueReturnInfo
 
 __all__ = [
     "make_confounded",
@@ -242,11 +242,13 @@ def _shape(
     checkpoint_dir: str | Path | None,
     constant: float | None,
 ) -> Any:
-    """Wrap ``env`` in the (single or vector) shaping wrapper, or return it unshaped."""
+    """Wrap ``env`` in the (single or vector) shaping wrapper; unshaped, in the wrapper
+    that still reports the true reward and return in ``info`` (the same keys)."""
     where = (registry, checkpoint_dir, constant)
     potential, method = resolve_shaping(shaping, env_id, base_id, obs_dim, *where)
     if potential is None:
-        return env
+        unshaped = TrueReturnInfo if wrapper is PotentialShapedReward else VectorTrueReturnInfo
+        return unshaped(env)
     b = _beta(beta, method, base_id)
     return wrapper(env, potential, beta=b, gamma=gamma_pbrs, env_id=env_id)
 

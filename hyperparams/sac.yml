@@ -14,10 +14,10 @@
 # - the zoo's own evaluation (EvalCallback, its seeds), not the protocol's fixed eval seeds.
 # Caveat: give the eval env shaping:None (--eval-env-kwargs), or the zoo's evaluations
 # score the *shaped* return (its eval env otherwise gets the training env's kwargs).
-# Caveat: the zoo's training logs (rollout/ep_rew_mean, monitor.csv) are the *shaped*
-# return; monitor_kwargs info_keywords=('original_return',) also reaches the eval env, so
-# give it a zero potential (--eval-env-kwargs shaping:"lambda obs: 0.0"), not shaping:None
-# (KeyError there). Run in a fresh venv: docs/results/zoo_smoke/ (README: the recipe).
+# Caveat: the zoo's training curve (rollout/ep_rew_mean, monitor.csv's r) is the *shaped*
+# return; monitor_kwargs below adds the true one, monitor.csv's original_return column
+# (every confounded env, shaped or not, reports it in info). Run in a fresh venv:
+# docs/results/zoo_smoke/.
 default: &paper
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
@@ -31,6 +31,7 @@ default: &paper
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[256, 256])"
+  monitor_kwargs: "dict(info_keywords=('original_return',))"
 
 ConfoundedHopper-v5-mask1: *paper
 ConfoundedHopper-v5-mask2: *paper

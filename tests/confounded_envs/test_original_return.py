@@ -11,7 +11,7 @@ from gymnasium.wrappers.vector import RecordEpisodeStatistics as VectorRecordEpi
 
 import confounded_envs  # noqa: F401
 from confounded_envs.wrappers import PotentialShapedReward
-from confounded_envs.wrappers.vector import VectorPotentialShapedReward
+from confounded_envs.wrappers.vector import VectorPotentialShapedReward, VectorTrueReturnInfo
 
 
 def _phi(obs):
@@ -55,13 +55,35 @@ def test_sb3_monitor_logs_the_true_return_with_info_keywords():
     assert info["episode"]["r"] == pytest.approx(shaped, abs=1e-5)  # Monitor rounds
 
 
+def test_an_unshaped_confounded_env_reports_the_same_keys_so_one_monitor_fits_both():
+    """rl-zoo3 gives the training env's monitor_kwargs to the unshaped eval env too."""
+    from stable_baselines3.common.monitor import Monitor
+
+    for shaping in (None, "causal"):
+        env = Monitor(
+            gym.make("ConfoundedHopper-v5-mask2", shaping=shaping, max_episode_steps=40),
+            info_keywords=("original_return",),
+        )
+        true, shaped, info = _episode(env)
+        assert info["episode"]["original_return"] == pytest.approx(true)
+        if shaping is None:
+            assert shaped == pytest.approx(true)  # no shaping: the reward is the true one
+
+
+_WRAPS = {
+    "shaped": lambda envs: VectorPotentialShapedReward(envs, _phi),
+    "unshaped": VectorTrueReturnInfo,
+}
+
+
+@pytest.mark.parametrize("wrap", list(_WRAPS))
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_vector_original_return_per_row_and_its_restart(mode):
+def test_vector_original_return_per_row_and_its_restart(mode, wrap):
     envs = gym.make_vec(
         "Hopper-v5", 3, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode},
         max_episode_steps=25,
     )  # fmt: skip
-    envs = VectorRecordEpisodeStatistics(VectorPotentialShapedReward(envs, _phi))
+    envs = VectorRecordEpisodeStatistics(_WRAPS[wrap](envs))
     _, info = envs.reset(seed=0)
     np.testing.assert_array_equal(info["original_return"], 0.0)
     envs.action_space.seed(0)
@@ -80,4 +102,14 @@ def test_vector_original_return_per_row_and_its_restart(mode):
             running[done] = 0.0
         ended += int(done.sum())
     assert ended >= 6  # several episodes ended in every mode
+    envs.close()
+
+
+def test_the_unshaped_vector_entry_point_reports_the_true_return():
+    envs = gym.make_vec("ConfoundedHopper-v5-mask2", 2, vectorization_mode="vector_entry_point")
+    _, info = envs.reset(seed=0)
+    np.testing.assert_array_equal(info["original_return"], 0.0)
+    _, r, *_, info = envs.step(envs.action_space.sample())
+    np.testing.assert_allclose(info["original_return"], r)
+    np.testing.assert_allclose(info["original_reward"], r)
     envs.close()

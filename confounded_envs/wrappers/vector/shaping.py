@@ -11,6 +11,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from confounded_envs.potential import Potential, PotentialLike, as_potential
 from confounded_envs.wrappers.mask_observation import env_name
 from confounded_envs.wrappers.shaping import check_pbrs_args, non_finite_error
+from confounded_envs.wrappers.vector.true_return import EpisodeReturns
 
 __all__ = ["VectorPotentialShapedReward"]
 
@@ -62,7 +63,7 @@ class VectorPotentialShapedReward(VectorWrapper, gym.utils.RecordConstructorArgs
         self.autoreset_mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._phi = np.zeros(self.num_envs)
         self._just_done = np.zeros(self.num_envs, dtype=bool)
-        self._return = np.zeros(self.num_envs)  # each sub-env's true return since its reset
+        self._returns = EpisodeReturns(self.num_envs, AutoresetMode(self.autoreset_mode))
         self._all = np.ones(self.num_envs, dtype=bool)  # the info "_key" masks: every sub-env
 
     def reset(
@@ -74,7 +75,7 @@ class VectorPotentialShapedReward(VectorWrapper, gym.utils.RecordConstructorArgs
         obs, info = self.env.reset(seed=seed, options=options)
         rows = np.ones(self.num_envs, dtype=bool) if reset_mask is None else reset_mask
         self._t[rows] = 0
-        self._return[rows] = 0.0
+        self._returns.reset(rows)
         phi = self._checked(self.potential(obs), obs, rows)
         if reset_mask is None:
             self._phi = phi
@@ -83,7 +84,7 @@ class VectorPotentialShapedReward(VectorWrapper, gym.utils.RecordConstructorArgs
             self._phi = np.where(reset_mask, phi, self._phi)
             self._just_done &= ~reset_mask
         info["potential"] = self._phi.copy()
-        info["original_return"] = self._return.copy()
+        info["original_return"] = self._returns.total.copy()
         info["_original_return"] = self._all
         return obs, info
 
@@ -108,14 +109,8 @@ class VectorPotentialShapedReward(VectorWrapper, gym.utils.RecordConstructorArgs
         if same_step:
             phi_next = np.where(trunc, phi_final, phi_next)
         shaping = self.beta * (self.gamma * phi_next - self._phi)
-        # The true return: rows that only reset now (NEXT_STEP) start again at 0; in
-        # SAME_STEP a finished row reports its total now and starts at 0 next step.
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            self._return[self._just_done] = 0.0
-        self._return += np.asarray(reward, dtype=np.float64)
-        episode_return = self._return.copy()
-        if same_step:
-            self._return[done] = 0.0
+        # The true return (rows that only reset now start again at 0: EpisodeReturns).
+        episode_return = self._returns.step(reward, done)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             shaping = np.where(self._just_done, 0.0, shaping)  # this step only reset them
             self._just_done = done
