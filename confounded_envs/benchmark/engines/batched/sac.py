@@ -29,7 +29,7 @@ from confounded_envs.benchmark.engines.batched.precision import autocast
 if TYPE_CHECKING:
     from confounded_envs.benchmark.config import SACConfig
 
-__all__ = ["SACHyper", "BatchedSAC", "seed_generator", "polyak", "frozen", "descend"]
+__all__ = ["SACHyper", "BatchedSAC", "seed_generator", "polyak", "frozen", "descend", "seed_noise"]
 
 
 @dataclass(frozen=True)
@@ -103,8 +103,7 @@ class BatchedSAC:
     # -- acting ----------------------------------------------------------------------
     def noise(self, batch: int) -> torch.Tensor:
         """Standard normal noise ``(n, batch, act_dim)``, each seed from its own stream."""
-        z = [torch.randn(batch, self.act_dim, generator=g) for g in self.generators]
-        return torch.stack(z).to(self.device)
+        return seed_noise(self.generators, batch, self.act_dim, self.device)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
@@ -153,6 +152,15 @@ class BatchedSAC:
 
     def _polyak(self) -> None:
         polyak(self.critic, self.critic_target, self.hyper.tau)
+
+
+def seed_noise(
+    generators: Sequence[torch.Generator], batch: int, act_dim: int, device: torch.device
+) -> torch.Tensor:
+    """Standard normal noise ``(n, batch, act_dim)``, seed ``i``'s from ``generators[i]``
+    (drawn on the CPU, so CPU and CUDA runs draw alike)."""
+    z = [torch.randn(batch, act_dim, generator=g) for g in generators]
+    return torch.stack(z).to(device)
 
 
 @contextmanager

@@ -35,6 +35,7 @@ from confounded_envs.benchmark.engines.batched.sac import (
     frozen,
     polyak,
     seed_generator,
+    seed_noise,
 )
 from confounded_envs.benchmark.engines.recurrent.nets import (
     RecurrentActor,
@@ -99,8 +100,7 @@ class RecurrentSAC:
 
     def noise(self, batch: int) -> torch.Tensor:
         """Standard normal noise ``(n, batch, act_dim)``, each seed from its own stream."""
-        z = [torch.randn(batch, self.act_dim, generator=g) for g in self.generators]
-        return torch.stack(z).to(self.device)
+        return seed_noise(self.generators, batch, self.act_dim, self.device)
 
     # -- acting ----------------------------------------------------------------------
     def initial_state(self) -> torch.Tensor:
