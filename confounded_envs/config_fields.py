@@ -39,6 +39,7 @@ import ast
 import dataclasses
 import inspect
 import textwrap
+import typing
 from collections.abc import Callable, Collection, Mapping
 from typing import Any
 
@@ -54,7 +55,16 @@ from confounded_envs.argparsing import (
 )
 from confounded_envs.errors import UserError, is_int, is_number
 
-__all__ = ["KINDS", "Flag", "add_field_flags", "argtype", "check_config", "field_docs", "help_text"]
+__all__ = [
+    "KINDS",
+    "Flag",
+    "add_field_flags",
+    "argtype",
+    "check_config",
+    "field_docs",
+    "help_text",
+    "literal_choices",
+]
 
 
 # kind -> (argparse type, what it means); the type also checks library values (as text).
@@ -86,17 +96,33 @@ def _ok(kind: str, value: Any) -> bool:
     return True
 
 
+def literal_choices(cls: type) -> dict[str, tuple[Any, ...]]:
+    """The fields of dataclass ``cls`` annotated ``Literal[...]``, and their values."""
+    hints = typing.get_type_hints(cls)
+    return {
+        f.name: typing.get_args(hints[f.name])
+        for f in dataclasses.fields(cls)
+        if typing.get_origin(hints[f.name]) is typing.Literal
+    }
+
+
 def check_config(cfg: Any) -> None:
     """Raise :class:`UserError` naming every field of ``cfg`` outside its range.
 
     ``cfg`` is a dataclass with ``RANGES: ClassVar[dict[str, str]]`` (field -> kind of
-    :data:`KINDS`); a field whose value is None (an optional setting) is not checked.
+    :data:`KINDS`); a field whose value is None (an optional setting) is not checked. A
+    field annotated ``Literal[...]`` must be one of its values.
     """
     bad = []
     for f in dataclasses.fields(cfg):
         kind, value = cfg.RANGES.get(f.name), getattr(cfg, f.name)
         if kind is not None and value is not None and not _ok(kind, value):
             bad.append(f"{f.name} must be {KINDS[kind][1]}, got {value!r}")
+    for name, allowed in literal_choices(type(cfg)).items():
+        if getattr(cfg, name) not in allowed:
+            bad.append(
+                f"{name} must be one of {', '.join(map(repr, allowed))}, got {getattr(cfg, name)!r}"
+            )
     if bad:
         raise UserError(f"bad {type(cfg).__name__}: " + "; ".join(bad))
 
@@ -160,13 +186,15 @@ def add_field_flags(
     Each flag stores into ``dest=<field name>``, so ``cls(**{f: getattr(args, f)})``
     makes the config. Its help is the field's doc (:func:`field_docs`), its ``type=``
     :func:`argtype` of the field's ``RANGES`` kind (else the default's type; none for a
-    text field), its default the field's; a bool field is a ``--x/--no-x`` switch.
+    text field), its default the field's; a bool field is a ``--x/--no-x`` switch and a
+    ``Literal[...]`` field takes its values as ``choices``.
     ``flags`` overrides any of these per field (:class:`Flag`).
 
     Returns:
         field name -> its option string.
     """
     docs, ranges, overrides = field_docs(cls), getattr(cls, "RANGES", {}), flags or {}
+    choices = literal_choices(cls)
     added = {}
     for f in dataclasses.fields(cls):
         if f.name in skip:
@@ -182,6 +210,8 @@ def add_field_flags(
             kw["type"] = argtype(ranges[f.name])
         elif default is not None and not isinstance(default, str):
             kw["type"] = type(default)
+        if f.name in choices:
+            kw["choices"] = list(choices[f.name])
         kw.update(spec.kwargs)
         shown = name.lstrip("-").replace("-", "_")
         if shown != f.name and not {"metavar", "choices", "action"} & kw.keys():

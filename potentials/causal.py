@@ -11,7 +11,8 @@ where ``V'`` is the min of the twin Polyak targets, ``b`` the largest
 normalised reward, ``V_not`` the best value of "the road not taken" (K
 alternative actions from the policy, pushed away from the taken one, their
 next states predicted by the model; never below ``V'(s')``), and ``p`` the
-taken action's density relative to the alternatives'.
+taken action's density relative to the alternatives' (the paper's rule; or, with
+``propensity="box"``, the behaviour policy's mass in the box around the taken action).
 
 Speed: the phase-1 models are frozen in phase 2, so everything they produce
 (``p``, the K predicted next states, the predicted next state of truncated
@@ -30,7 +31,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import torch
 
@@ -47,8 +48,13 @@ __all__ = [
     "prepare_targets",
     "alternatives",
     "relative_density",
+    "data_weight",
     "propensity",
 ]
+
+
+Propensity = Literal["paper", "box"]
+"""the rules for the data branch's weight p (:attr:`CausalConfig.propensity`)"""
 
 
 @dataclass
@@ -91,7 +97,14 @@ class CausalConfig:
     n_alternatives: int = 25
     """K: alternative actions drawn for the road not taken"""
     min_action_gap: float = 0.1
-    """alternatives are pushed at least this far from the taken action in every dim"""
+    """alternatives are pushed at least this far from the taken action in every dim (with
+    ``propensity="box"``, also the half-width of the box whose mass is p)"""
+    propensity: Propensity = "paper"
+    """the weight p of the data's branch: ``paper``, the paper's rule (the taken action's
+    log density against the alternatives' mean, through a sigmoid); ``box``, Theorem 1's
+    propensity P(x|s) read as the behaviour policy's mass in the box of half-width
+    ``min_action_gap`` around the taken action, the box the alternatives are pushed out
+    of (docs/informativeness.md compares the two)"""
     log_density_min: float = -50.0
     """clamp of the log densities in p (lower)"""
     log_density_max: float = -0.01
@@ -137,7 +150,7 @@ class CausalConfig:
 class Prepared:
     """Phase-2 inputs made once from the frozen phase-1 models.
 
-    ``p`` (N,) the taken action's relative density, ``s_alt`` (N, K, d) the
+    ``p`` (N,) the data branch's weight (:func:`data_weight`), ``s_alt`` (N, K, d) the
     predicted next states of the alternatives, ``s_next`` (N, d) the next state
     used for bootstrapping (the model's prediction on truncated steps); ``clamp_hits``
     how many log densities of ``p`` sat at each clamp (:data:`CLAMPS`).
@@ -206,28 +219,46 @@ CLAMPS = ("taken_at_min", "taken_at_max", "alternatives_at_min", "alternatives_a
 """the clamps of p's log densities whose hits a fit counts (see :func:`relative_density`)"""
 
 
-@torch.no_grad()
-def relative_density(policy, s, x, cfg: CausalConfig, gen: torch.Generator):
-    """``(p, x_alt, hits)`` for a batch: the taken action's relative density, the K pushed
-    alternatives (K, B, a) and how many log densities sat at each clamp (:data:`CLAMPS`)."""
-    mu, log_std = policy.dist(s)
-    lo, hi = cfg.log_density_min, cfg.log_density_max
-    lp_taken = policy.log_prob_from(mu, log_std, x)
-    k = cfg.n_alternatives
-    eps = torch.randn((k, *mu.shape), generator=gen, device=gen.device).to(mu.device)
-    x_alt = torch.tanh(mu + log_std.exp() * eps)  # (K, B, a)
+def _pushed_alternatives(mu, log_std, x, cfg: CausalConfig, gen: torch.Generator):
+    """(K, B, a) alternatives drawn from the policy, pushed out of the taken action's box."""
+    eps = torch.randn((cfg.n_alternatives, *mu.shape), generator=gen, device=gen.device)
+    x_alt = torch.tanh(mu + log_std.exp() * eps.to(mu.device))
     gap = x_alt - x
     # NOTE: the road not taken must differ from the taken action: an alternative
     # within min_action_gap of it (in any dim) is pushed out to the gap, away
     # from it (upwards on a tie), then clipped to the action bounds.
     push = torch.where(gap >= 0, 1.0, -1.0) * cfg.min_action_gap
-    x_alt = torch.where(gap.abs() < cfg.min_action_gap, x + push, x_alt).clamp(-1.0, 1.0)
+    return torch.where(gap.abs() < cfg.min_action_gap, x + push, x_alt).clamp(-1.0, 1.0)
+
+
+@torch.no_grad()
+def relative_density(policy, s, x, cfg: CausalConfig, gen: torch.Generator):
+    """``(p, x_alt, hits)`` for a batch under the paper's rule: the taken action's relative
+    density, the K pushed alternatives (K, B, a) and how many log densities sat at each
+    clamp (:data:`CLAMPS`)."""
+    mu, log_std = policy.dist(s)
+    lo, hi = cfg.log_density_min, cfg.log_density_max
+    lp_taken = policy.log_prob_from(mu, log_std, x)
+    x_alt = _pushed_alternatives(mu, log_std, x, cfg, gen)
     lp_alt = policy.log_prob_from(mu, log_std, x_alt)  # (K, B)
     raw = (lp_taken <= lo, lp_taken >= hi, lp_alt <= lo, lp_alt >= hi)
     hits = dict(zip(CLAMPS, (int(h.sum()) for h in raw), strict=True))
     # p = exp(lp) / (exp(lp) + exp(mean_k lp_k)), computed stably as a sigmoid.
     p = torch.sigmoid(lp_taken.clamp(lo, hi) - lp_alt.clamp(lo, hi).mean(0))
     return p, x_alt, hits
+
+
+@torch.no_grad()
+def data_weight(policy, s, x, cfg: CausalConfig, gen: torch.Generator):
+    """``(p, x_alt, hits)`` for a batch under ``cfg.propensity``: the data branch's weight,
+    the K pushed alternatives (K, B, a) and the clamp hits (:data:`CLAMPS`; all 0 for
+    ``box``, which clamps no log density). Both rules draw the same alternatives."""
+    if cfg.propensity == "paper":
+        return relative_density(policy, s, x, cfg, gen)
+    mu, log_std = policy.dist(s)
+    x_alt = _pushed_alternatives(mu, log_std, x, cfg, gen)
+    p = policy.box_mass_from(mu, log_std, x, cfg.min_action_gap)
+    return p, x_alt, dict.fromkeys(CLAMPS, 0)
 
 
 def _alternative_states(model, s, x_alt, gen: torch.Generator) -> torch.Tensor:
@@ -241,7 +272,7 @@ def _alternative_states(model, s, x_alt, gen: torch.Generator) -> torch.Tensor:
 @torch.no_grad()
 def alternatives(policy, model, s, x, cfg: CausalConfig, gen: torch.Generator):
     """``(p, s_alt)`` for a batch: the relative density and the K alternatives' next states."""
-    p, x_alt, _ = relative_density(policy, s, x, cfg, gen)
+    p, x_alt, _ = data_weight(policy, s, x, cfg, gen)
     return p, _alternative_states(model, s, x_alt, gen)  # (B,), (B, K, d)
 
 
@@ -252,7 +283,7 @@ def prepare_targets(policy, model, t, cfg: CausalConfig, chunk: int = 8192) -> P
     ps, alts, hits = [], [], dict.fromkeys(CLAMPS, 0)
     for i in range(0, len(t["y"]), chunk):
         sl = slice(i, i + chunk)
-        p, x_alt, h = relative_density(policy, t["s"][sl], t["x"][sl], cfg, gen)
+        p, x_alt, h = data_weight(policy, t["s"][sl], t["x"][sl], cfg, gen)
         alts.append(_alternative_states(model, t["s"][sl], x_alt, gen))
         ps.append(p)
         hits = {k: hits[k] + h[k] for k in CLAMPS}
@@ -273,7 +304,7 @@ def propensity(policy, t, cfg: CausalConfig, prep: Prepared | None, chunk: int =
     if prep is None:
         gen = torch.Generator().manual_seed(cfg.seed + 2)
         parts = [
-            relative_density(policy, t["s"][i : i + chunk], t["x"][i : i + chunk], cfg, gen)
+            data_weight(policy, t["s"][i : i + chunk], t["x"][i : i + chunk], cfg, gen)
             for i in range(0, len(t["y"]), chunk)
         ]
         p = torch.cat([q for q, _, _ in parts])
@@ -281,7 +312,8 @@ def propensity(policy, t, cfg: CausalConfig, prep: Prepared | None, chunk: int =
     else:
         p, hits = prep.p, prep.clamp_hits or {}
     n = len(p)
-    return propensity_record(p.cpu().numpy(), hits, n, n * cfg.n_alternatives)
+    record = propensity_record(p.cpu().numpy(), hits, n, n * cfg.n_alternatives)
+    return {**record, "rule": cfg.propensity}
 
 
 @torch.no_grad()

@@ -164,9 +164,13 @@ def _propensity_cells(m: Measured) -> list[str]:
     if m.propensity is None:
         return ["not recorded", "not recorded"]
     q, c = m.propensity["quantiles"], m.propensity["share_at_clamp"]
+    quantiles = " / ".join(f"{q[k]:.2f}" for k in ("0.05", "0.5", "0.95"))
+    rule = m.propensity.get("rule", "paper")  # fits before the option: the paper's rule
+    if rule != "paper":  # no log density is clamped (CausalConfig.propensity)
+        return [f"{rule}: {quantiles}", "n/a"]
     pct = {k: f"{100 * v:.1f}%" for k, v in c.items()}
     return [
-        " / ".join(f"{q[k]:.2f}" for k in ("0.05", "0.5", "0.95")),
+        quantiles,
         f"{pct['taken_at_min']} / {pct['taken_at_max']}; "
         f"{pct['alternatives_at_min']} / {pct['alternatives_at_max']}",
     ]
@@ -241,7 +245,8 @@ How much each potential says beyond its ceiling `b / (1 - gamma)`, on {data}.{ma
   termination ("away from falls");
 - **Spearman**: the rank correlation of `phi` and `G`, over all states and away from falls;
 - **p** (causal fits): quantiles of the taken action's relative density and the share of its
-  log densities at each clamp (fits made before it was recorded: "not recorded").
+  log densities at each clamp (fits made before it was recorded: "not recorded"; a fit with
+  `--propensity box` shows "box:" and its box masses, and clamps nothing).
 
 Rule (`potentials/informativeness.py`): *informative* if Spearman away from falls >=
 {inf_rho} and tightness <= {inf_tight}; *near-trivial* if Spearman away from falls < {triv_rho}

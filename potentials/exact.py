@@ -349,18 +349,25 @@ def naive_offline_value(
 
 
 def causal_backup(
-    model: ObservationalModel, v: np.ndarray, b: float, gamma: float, outer: Outer = "max"
+    model: ObservationalModel,
+    v: np.ndarray,
+    b: float,
+    gamma: float,
+    outer: Outer = "max",
+    weight: np.ndarray | None = None,
 ) -> np.ndarray:
     """One application of the causal Bellman operator (either outer form).
 
-    Per action: P(x|s) (R~ + g T~ V) + (1 - P(x|s)) (b + g max V). ``max`` takes the max over
-    all actions, so an unseen action (P = 0) backs up b + g max V. ``behaviour`` averages
-    with weights P(x|s); a state with no data puts its missing weight on b + g max V too,
-    which keeps the operator a g-contraction and the bound trivial there.
+    Per action: w (R~ + g T~ V) + (1 - w) (b + g max V), with the data's weight w = P(x|s)
+    (Theorem 1) unless ``weight`` (S, X) gives another rule's (:mod:`potentials.exact_weights`).
+    ``max`` takes the max over all actions, so an unseen action (P = 0) backs up b + g max V.
+    ``behaviour`` averages with weights P(x|s); a state with no data puts its missing
+    weight on b + g max V too, which keeps the operator a g-contraction and the bound
+    trivial there.
     """
+    w = model.p_x if weight is None else weight
     road_not_taken = b + gamma * v.max()
-    per_action = model.p_x * (model.r_tilde + gamma * model.t_tilde @ v)
-    per_action = per_action + (1.0 - model.p_x) * road_not_taken
+    per_action = w * (model.r_tilde + gamma * model.t_tilde @ v) + (1.0 - w) * road_not_taken
     if outer == "max":
         return per_action.max(axis=1)
     if outer == "behaviour":
@@ -377,15 +384,17 @@ def causal_bound(
     tol: float = 1e-12,
     max_iter: int = 100_000,
     v0: np.ndarray | None = None,
+    weight: np.ndarray | None = None,
 ) -> tuple[np.ndarray, SolveInfo]:
     """Fixed point of the causal Bellman equation by iteration from ``v0`` (default 0).
 
     ``outer="max"`` is Theorem 1 (sound: >= V* in every state). ``outer="behaviour"`` is
     the form of the paper's Algorithm 1 (pointwise <= the max form, but no guarantee).
+    ``weight`` replaces P(x|s) as the data's weight (:func:`causal_backup`).
     """
     if v0 is None:
         v0 = np.zeros(model.p_x.shape[0])
-    return _iterate(lambda v: causal_backup(model, v, b, gamma, outer), v0, tol, max_iter)
+    return _iterate(lambda v: causal_backup(model, v, b, gamma, outer, weight), v0, tol, max_iter)
 
 
 def behaviour_bound(

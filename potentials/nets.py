@@ -145,6 +145,29 @@ class TanhGaussian(nn.Module):
     def log_prob(self, c: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         return self.log_prob_from(*self.dist(c), x)
 
+    def box_mass_from(self, mu, log_std, x: torch.Tensor, radius: float) -> torch.Tensor:
+        """Probability of the box ``[x - radius, x + radius]`` (every dim; cut at the
+        action bounds when squashed), given the distribution's parameters.
+
+        The dims are independent, so the mass is the product of one Gaussian interval
+        per dim, taken before the tanh (which is monotone): ``[atanh(x - r), atanh(x + r)]``,
+        open to infinity where the box reaches a bound.
+
+        Example:
+            >>> import torch
+            >>> g = TanhGaussian(1, 1, 4, 1, squash=False)
+            >>> zero = torch.zeros(1, 1)
+            >>> round(float(g.box_mass_from(zero, zero, zero, 1.0)), 4)  # N(0, 1) in [-1, 1]
+            0.6827
+        """
+        lo, hi = x - radius, x + radius
+        if self.squash:  # tanh is monotone; the box's part beyond a bound maps to +-inf
+            lo = torch.where(lo <= -1.0, -torch.inf, torch.atanh(lo.clamp(-1 + 1e-7, 1 - 1e-7)))
+            hi = torch.where(hi >= 1.0, torch.inf, torch.atanh(hi.clamp(-1 + 1e-7, 1 - 1e-7)))
+        scale = math.sqrt(2.0) * log_std.exp()
+        per_dim = 0.5 * (torch.erf((hi - mu) / scale) - torch.erf((lo - mu) / scale))
+        return per_dim.clamp(0.0, 1.0).prod(-1)
+
     def sample(self, c: torch.Tensor, n: int | None = None, generator=None):
         """Reparametrised sample(s) and their log densities; ``n`` adds a leading axis."""
         mu, log_std = self.dist(c)

@@ -1,0 +1,177 @@
+"""The causal fit's rules for the data weight p (``CausalConfig.propensity``): the box
+mass of the fitted policy, and the rules' exact analogues on finite CMDPs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from potentials import exact
+from potentials.causal import CausalConfig, data_weight, fit_causal, relative_density
+from potentials.exact_weights import (
+    behaviour_value,
+    compare_rules,
+    fit_form_bound,
+    ordered_cmdp,
+    pushed_alternatives,
+    road_states,
+)
+from potentials.exact_weights import data_weight as tab_weight
+from potentials.nets import TanhGaussian
+from tests.potentials.test_causal import SMALL, _arrays
+
+
+def _policy(seed=0, a=3):
+    torch.manual_seed(seed)
+    return TanhGaussian(4, a, 16, 1, squash=True)
+
+
+def test_box_mass_matches_monte_carlo_of_the_squashed_policy():
+    policy = _policy()
+    s = torch.randn(6, 4)
+    x = torch.rand(6, 3) * 1.8 - 0.9
+    x[0, 0] = 0.97  # a box that reaches the action bound
+    mu, log_std = policy.dist(s)
+    mass = policy.box_mass_from(mu, log_std, x, 0.3)
+    draws = torch.tanh(mu + log_std.exp() * torch.randn(200_000, *mu.shape))
+    inside = ((draws - x).abs() <= 0.3).all(-1).float().mean(0)
+    torch.testing.assert_close(mass, inside, atol=4e-3, rtol=0)
+
+
+def test_box_mass_grows_with_the_radius_to_one():
+    policy = _policy(1)
+    s, x = torch.randn(50, 4), torch.rand(50, 3) * 2 - 1
+    mu, log_std = policy.dist(s)
+    masses = [policy.box_mass_from(mu, log_std, x, r) for r in (0.0, 0.05, 0.2, 0.8, 2.0)]
+    assert (masses[0] == 0).all()
+    for lo, hi in zip(masses, masses[1:], strict=False):
+        assert (hi >= lo).all()
+    torch.testing.assert_close(masses[-1], torch.ones(50))
+
+
+def test_box_rule_draws_the_paper_rules_alternatives_and_weighs_by_the_box_mass():
+    policy = _policy(2)
+    s, x = torch.randn(40, 4), torch.rand(40, 3) * 2 - 1
+    paper, box = CausalConfig(), CausalConfig(propensity="box", min_action_gap=0.3)
+    p_paper, alt_paper, _ = relative_density(policy, s, x, paper, torch.Generator().manual_seed(0))
+    p_box, alt_box, hits = data_weight(policy, s, x, box, torch.Generator().manual_seed(0))
+    # the same draws; the box rule pushes them out of its own (wider) box
+    assert (((alt_box - x).abs() >= 0.3 - 1e-6) | (alt_box.abs() == 1)).all()
+    assert not torch.equal(alt_paper, alt_box)
+    torch.testing.assert_close(p_box, policy.box_mass_from(*policy.dist(s), x, 0.3))
+    assert set(hits.values()) == {0}  # no log density is clamped
+    p_same, _, _ = data_weight(policy, s, x, paper, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(p_same, p_paper)  # the default is the paper's rule
+
+
+def test_a_fit_with_the_box_rule_records_its_p(tmp_path):
+    cfg = CausalConfig(model_epochs=1, value_epochs=2, propensity="box", **SMALL)
+    out = fit_causal(_arrays(), cfg, tmp_path / "box", progress=False)
+    rec = out.records["propensity"]
+    assert rec["n_states"] == 600 and 0 <= rec["quantiles"]["0.5"] <= 1
+    assert set(rec["share_at_clamp"].values()) == {0.0} and rec["rule"] == "box"
+
+
+def test_an_unknown_rule_is_refused_in_the_library_and_on_the_command_line(capsys):
+    with pytest.raises(Exception, match="propensity must be one of 'paper', 'box', got 'bx'"):
+        CausalConfig(propensity="bx")
+    from potentials.fit import parse_args
+
+    with pytest.raises(SystemExit) as e:
+        parse_args(["--env", "ConfoundedHopper-v5-mask2", "--dataset", "d", "--propensity", "bx"])
+    assert e.value.code == 2
+    assert "invalid choice: 'bx'" in capsys.readouterr().err
+    _, cfg = parse_args(["--env", "E", "--dataset", "d", "--propensity", "box"])
+    assert cfg.propensity == "box"
+
+
+# ---- the exact analogues (potentials.exact_weights) ----
+
+
+def _model(seed=0, **kw):
+    cmdp, grid = ordered_cmdp(n_states=8, n_actions=11, seed=seed, **kw)
+    return cmdp, grid, exact.observational_model(cmdp)
+
+
+def test_the_tabular_box_mass_is_the_theorems_cell_at_half_a_cell_and_grows_to_one():
+    _, grid, model = _model()
+    cell = grid[1] - grid[0]
+    np.testing.assert_allclose(tab_weight(model, grid, "box", gap=cell / 2), model.p_x)
+    ws = [tab_weight(model, grid, "box", gap=g) for g in (cell / 2, 0.3, 0.7, 2.5)]
+    for lo, hi in zip(ws, ws[1:], strict=False):
+        assert (hi >= lo - 1e-12).all()
+    np.testing.assert_allclose(ws[-1], 1.0)
+
+
+def test_the_tabular_paper_rule_is_one_half_for_a_uniform_policy_without_a_push():
+    _, grid, model = _model()
+    uniform = exact.ObservationalModel(
+        p_x=np.full_like(model.p_x, 1 / model.p_x.shape[1]),
+        r_tilde=model.r_tilde,
+        t_tilde=model.t_tilde,
+    )
+    np.testing.assert_allclose(tab_weight(uniform, grid, "paper", gap=0.0, draws=5), 0.5)
+    # a peaked policy: its mode outweighs its pushed alternatives, its tails do not
+    _, _, peaked = _model(spread=0.1, floor=0.001)
+    w = tab_weight(peaked, grid, "paper", gap=0.2)
+    mode = peaked.p_x.argmax(1)
+    tail = peaked.p_x.argmin(1)
+    rows = np.arange(len(mode))
+    assert (w[rows, mode] > 0.5).all() and (w[rows, tail] < 0.5).all()
+
+
+@pytest.mark.parametrize("expertise", [1.0, 0.0, -1.0])
+def test_theorem_1s_weight_is_sound_and_every_bound_is_above_the_behaviours_value(expertise):
+    cmdp, grid, model = _model(seed=3, expertise=expertise)
+    rules = {"theorem": {"rule": "theorem"}, "box": {"rule": "box", "gap": 0.5}}
+    res = compare_rules(cmdp, grid, 0.9, rules)
+    assert res["max"]["theorem"].sound_share == 1.0  # Theorem 1
+    v_beh = behaviour_value(model, 0.9)
+    for rule in ("theorem", "box"):
+        w = tab_weight(model, grid, **rules[rule])
+        v = exact.causal_bound(model, 1.0, 0.9, "behaviour", weight=w)[0]
+        assert (v >= v_beh - 1e-9).all()  # b >= R~ and max V >= T~ V, whatever w <= 1
+
+
+def test_a_larger_constant_weight_gives_a_lower_bound():
+    _, grid, model = _model(seed=4)
+    lo, hi = (
+        exact.causal_bound(
+            model, 1.0, 0.9, "behaviour", weight=tab_weight(model, grid, "constant", level=c)
+        )[0]
+        for c in (0.8, 0.2)
+    )
+    assert (lo <= hi + 1e-12).all() and (lo < hi).any()
+
+
+def test_an_unknown_tabular_rule_is_refused():
+    _, grid, model = _model()
+    with pytest.raises(ValueError, match="rule must be one of"):
+        tab_weight(model, grid, "boxx")  # type: ignore[arg-type]
+
+
+def test_the_fits_road_not_taken_is_theorem_1s_when_it_reaches_every_state():
+    cmdp, grid, model = _model(seed=5)
+    n_s, n_x = model.p_x.shape
+    w = tab_weight(model, grid, "paper")
+    everywhere = np.broadcast_to(np.arange(n_s), (n_s, n_x, 1, n_s))
+    v_fit = fit_form_bound(model, w, everywhere, 1.0, 0.9)
+    v_beh = exact.causal_bound(model, 1.0, 0.9, "behaviour", weight=w)[0]
+    np.testing.assert_allclose(v_fit, v_beh, atol=1e-7)
+    # sampled next states reach fewer: the mean of their maxima is at most max V
+    alt = pushed_alternatives(model.p_x, grid, 0.1, 5, 4, seed=0)
+    v_few = fit_form_bound(model, w, road_states(model, alt), 1.0, 0.9)
+    assert (v_few <= v_beh + 1e-7).all() and (v_few < v_beh - 1e-3).any()
+
+
+def test_pushed_alternatives_keep_their_distance_and_road_states_are_states():
+    _, grid, model = _model(seed=6)
+    alt = pushed_alternatives(model.p_x, grid, 0.3, 7, 3, seed=1)
+    assert alt.shape == (*model.p_x.shape, 3, 7)
+    dist = np.abs(grid[alt] - grid[None, :, None, None])
+    at_end = np.isin(alt, [0, len(grid) - 1])
+    assert ((dist >= 0.3 - 1e-9) | at_end).all()
+    nxt = road_states(model, alt, seed=2)
+    assert nxt.shape == (*model.p_x.shape, 3, 8) and nxt.min() >= 0
+    assert nxt.max() < model.p_x.shape[0]
