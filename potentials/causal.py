@@ -28,6 +28,7 @@ have none, and ``python -m potentials.checkpoint_report`` says "not recorded").
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +39,7 @@ import torch
 from confounded_envs.errors import UserError
 from potentials.hyperparams import check_config
 from potentials.nets import HeadsMLP, TanhGaussian, polyak_update
-from potentials.normalisation import OfflineArrays
+from potentials.normalisation import OfflineArrays, RewardScale
 from potentials.training import FitOutput, Phase, Trainer, minibatches
 
 __all__ = [
@@ -50,6 +51,7 @@ __all__ = [
     "relative_density",
     "data_weight",
     "propensity",
+    "plateaued",
 ]
 
 
@@ -113,6 +115,13 @@ class CausalConfig:
     """share of transitions held out to select the phase-1 models"""
     fresh_alternatives: bool = False
     """redraw the alternatives every step (slow reference) instead of once"""
+    stop_tolerance: float = 0.0
+    """phase 2 ends before ``value_epochs`` once the mean bound (the epoch's mean of the
+    value over its minibatches, in the data's reward units) moved by less than this
+    fraction of itself over the last ``stop_window`` epochs; 0: never (the paper's fixed
+    count). Issue 21's refits use 0.005 with up to 200 epochs"""
+    stop_window: int = 10
+    """epochs over which ``stop_tolerance`` measures the move"""
     bf16_targets: bool = False
     """evaluate the target networks' matmuls in bfloat16 (fast on CPUs with AMX); accuracy
     and speed in docs/performance.md"""
@@ -133,6 +142,8 @@ class CausalConfig:
         "log_density_min": "finite",
         "log_density_max": "finite",
         "val_fraction": "fraction",
+        "stop_tolerance": "nonnegative",
+        "stop_window": "positive_int",
         "seed": "nonnegative_int",
     }
     """the range of each numeric field (:mod:`potentials.hyperparams`)"""
@@ -367,6 +378,29 @@ def _batch_inputs(
     return fresh
 
 
+def plateaued(
+    history: list[dict[str, float]], cfg: CausalConfig, reward_scale: tuple[float, float]
+) -> bool:
+    """True once phase 2's mean bound moved by at most ``cfg.stop_tolerance`` of itself over
+    the last ``cfg.stop_window`` epochs, in reward units (``reward_scale`` = the data's
+    reward (mean, std): a normalised value v is ``std * v + mean / (1 - gamma)`` there).
+
+    Example:
+        >>> cfg = CausalConfig(stop_tolerance=0.01, stop_window=2)
+        >>> rows = [{"mean_value": v} for v in (1.0, 2.0, 2.5, 2.51)]
+        >>> plateaued(rows[:3], cfg, (0.0, 1.0)), plateaued(rows, cfg, (0.0, 1.0))
+        (False, False)
+        >>> plateaued(rows + [{"mean_value": 2.52}], cfg, (0.0, 1.0))  # 2.5 -> 2.52: 0.8%
+        True
+    """
+    w = cfg.stop_window
+    if cfg.stop_tolerance <= 0 or len(history) <= w:
+        return False
+    mean, std = reward_scale
+    old, new = (std * history[i]["mean_value"] + mean / (1 - cfg.gamma) for i in (-1 - w, -1))
+    return abs(new - old) <= cfg.stop_tolerance * abs(old)  # NaN: False, training goes on
+
+
 def fit_value(
     t: dict[str, torch.Tensor],
     prep: Prepared | None,
@@ -376,11 +410,14 @@ def fit_value(
     vmin: float,
     vmax: float,
     models: tuple[TanhGaussian, TanhGaussian] | None = None,
+    reward_scale: tuple[float, float] = (0.0, 1.0),
 ) -> tuple[HeadsMLP, list[dict]]:
     """Phase 2: twin value networks onto the causal Bellman target.
 
     ``prep`` holds the precomputed model outputs; with ``fresh_alternatives``
     they are drawn per batch from ``models`` instead (reference path).
+    ``reward_scale`` (the data's reward mean and std) puts the early stop's mean bound
+    in reward units (:func:`plateaued`).
     """
     torch.manual_seed(cfg.seed + 3)  # network init
     d = t["s"].shape[1]
@@ -414,7 +451,12 @@ def fit_value(
         return {"value_loss": tot / n_batches, "mean_value": v_mean / n_batches}
 
     phase = Phase(
-        "phase2_value", cfg.value_epochs, {"v": v, "v_target": v_target}, {"v": opt}, epoch
+        "phase2_value",
+        cfg.value_epochs,
+        {"v": v, "v_target": v_target},
+        {"v": opt},
+        epoch,
+        stop=functools.partial(plateaued, cfg=cfg, reward_scale=reward_scale),
     )
     return v, trainer.run(phase)
 
@@ -425,10 +467,13 @@ def fit_causal(
     run_dir: str | Path,
     progress: bool = True,
     reward_bound: float | None = None,
+    reward_scale: RewardScale | None = None,
 ) -> FitOutput:
     """Both phases on normalised arrays.
 
     ``reward_bound`` is ``b`` in the arrays' (normalised) units; default: max ``y``.
+    ``reward_scale``, the rewards' normalisation, measures the early stop
+    (``cfg.stop_tolerance``) in reward units; without it, in the arrays' units.
     """
     torch.manual_seed(cfg.seed)
     t = arrays.tensors()
@@ -441,7 +486,10 @@ def fit_causal(
     b = float(y.max()) if reward_bound is None else float(reward_bound)
     vmin, vmax = float(y.min()) / (1 - cfg.gamma), max(b, float(y.max())) / (1 - cfg.gamma)
     prep = None if cfg.fresh_alternatives else prepare_targets(policy, model, t, cfg)
-    v, hist2 = fit_value(t, prep, cfg, trainer, b, vmin, vmax, models=(policy, model))
+    scale = (0.0, 1.0) if reward_scale is None else (reward_scale.mean, reward_scale.std)
+    v, hist2 = fit_value(
+        t, prep, cfg, trainer, b, vmin, vmax, models=(policy, model), reward_scale=scale
+    )
     return FitOutput(
         tensors=v.export(["v0", "v1"]),
         network={"heads": ["v0", "v1"], "reduce": "min", "clip": [vmin, vmax]},

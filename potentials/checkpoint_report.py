@@ -68,6 +68,9 @@ def rows(registry) -> list[str]:
         hp, metrics = meta["hyperparameters"], meta.get("metrics", {})
         ev = metrics.get("evaluation", {})
         epochs = " + ".join(str(hp[k]) for k in EPOCH_KEYS if k in hp)
+        ran = metrics.get("final", {}).get("phase2_value", {}).get("epoch")
+        if ran is not None and ran + 1 < hp.get("value_epochs", 0):  # an early stop
+            epochs += f" (stopped at {int(ran) + 1})"
         levels = "<br>".join(
             f"{ds.split('/')[-1]}: {m['mean_potential']:.2f} vs {m['mean_rtg']:.2f} "
             f"({100 * m['share_potential_ge_rtg']:.0f}%)"

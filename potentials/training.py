@@ -100,7 +100,9 @@ class Phase:
     ``epoch_fn(epoch)`` trains one epoch and returns its mean losses;
     ``select`` maps a module name to the metric whose minimum picks the state
     kept for it (e.g. the behaviour policy by its validation loss); modules
-    not in ``select`` keep their last state.
+    not in ``select`` keep their last state. ``stop(history)``, when given, ends the
+    phase before ``epochs`` once it is true; it sees only the history, so a resumed
+    phase stops where the uninterrupted one did.
     """
 
     name: str
@@ -109,6 +111,7 @@ class Phase:
     optimizers: dict[str, torch.optim.Optimizer]
     epoch_fn: Callable[[int], dict[str, float]]
     select: dict[str, str] = field(default_factory=dict)
+    stop: Callable[[list[dict[str, float]]], bool] | None = None
 
 
 class Trainer:
@@ -192,6 +195,8 @@ class Trainer:
             )
         bar = _progress(phase, len(history), self.progress)
         for epoch in range(len(history), phase.epochs):
+            if phase.stop is not None and phase.stop(history):
+                break
             metrics = {"epoch": epoch, **phase.epoch_fn(epoch)}
             history.append(metrics)
             for name, metric in phase.select.items():

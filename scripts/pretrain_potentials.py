@@ -38,7 +38,7 @@ OUT = PACKAGE_DIR / "pretrained"
 # (potential >= return-to-go on 60% of states). The small budget therefore moves the
 # targets at tau 0.05 every step (~600 time constants in 12k steps); recorded in the
 # checkpoint's hyperparameters.
-BUDGETS = {
+BUDGETS: dict[str, dict[str, list[str]]] = {
     "small": {
         "causal": [
             "--model-epochs",
@@ -74,6 +74,14 @@ BUDGETS = {
         "trex": ["--epochs", "20"],
     },
     "paper": {"causal": [], "cql": [], "trex": []},
+    # Issue 21's refits: the paper's causal budget and target moves (50 + up to 200 epochs,
+    # tau 0.005 every 3 steps), phase 2 stopping once the mean bound moves < 0.5% over 10
+    # epochs; CQL and T-REX at the small budget.
+    "refit": {
+        "causal": ["--stop-tolerance", "0.005", "--stop-window", "10"],
+        "cql": ["--epochs", "10"],
+        "trex": ["--epochs", "20"],
+    },
 }
 
 
@@ -96,7 +104,14 @@ def datasets_for(env_id: str) -> list[str]:
     return [f"confounded/{name}/{lv}-v0" for lv in ("simple", "medium", "expert")]
 
 
-def fit_one(env_id: str, method: str, budget: str, threads: int) -> None:
+def fit_one(
+    env_id: str,
+    method: str,
+    budget: str,
+    threads: int,
+    out: Path = OUT,
+    extra: tuple[str, ...] = (),
+) -> None:
     ds = [a for d in datasets_for(env_id) for a in ("--dataset", d)]
     argv = [
         "--env",
@@ -105,11 +120,12 @@ def fit_one(env_id: str, method: str, budget: str, threads: int) -> None:
         method,
         *ds,
         "--out",
-        str(OUT.relative_to(ROOT)),
+        str(out.relative_to(ROOT) if out.is_relative_to(ROOT) else out),
         "--threads",
         str(threads),
         *BUDGETS[budget][method],
         *TASK_ARGS.get((base_of(env_id), method), []),
+        *(extra if method == "causal" else []),
     ]
     print("python -m potentials.fit " + " ".join(argv), flush=True)
     rc = fit.main(argv)
@@ -145,11 +161,24 @@ def main() -> None:
         "--threads", type=positive_int, default=1, help="torch threads per fit (1: see fit --help)"
     )
     p.add_argument("--register", action="store_true", help="update registry.yaml and the doc")
+    p.add_argument(
+        "--out", type=Path, default=OUT, help="where the checkpoints go (default: the package's)"
+    )
+    p.add_argument(
+        "--propensity",
+        choices=["paper", "box"],
+        default="paper",
+        help="the causal fits' rule for p",
+    )
     args = p.parse_args()
+    args.out = args.out.expanduser().resolve()
+    if args.register and args.out != OUT:
+        p.error(f"--register registers the package's checkpoints ({OUT}); drop --out or --register")
+    extra = ("--propensity", args.propensity) if args.propensity != "paper" else ()
     os.chdir(ROOT)  # the commands recorded in the metadata use paths relative to the repo
     for env_id in args.env:
         for method in args.methods.split(","):
-            fit_one(env_id, method, args.budget, args.threads)
+            fit_one(env_id, method, args.budget, args.threads, args.out, extra)
     if args.register:
         write_registry_section()
         package_registry.cache_clear()

@@ -8,7 +8,13 @@ import pytest
 import torch
 
 from potentials import exact
-from potentials.causal import CausalConfig, data_weight, fit_causal, relative_density
+from potentials.causal import (
+    CausalConfig,
+    data_weight,
+    fit_causal,
+    plateaued,
+    relative_density,
+)
 from potentials.exact_weights import (
     behaviour_value,
     compare_rules,
@@ -19,7 +25,7 @@ from potentials.exact_weights import (
 )
 from potentials.exact_weights import data_weight as tab_weight
 from potentials.nets import TanhGaussian
-from tests.potentials.test_causal import SMALL, _arrays
+from tests.potentials.test_causal import SMALL, _arrays, _kill_at
 
 
 def _policy(seed=0, a=3):
@@ -175,3 +181,30 @@ def test_pushed_alternatives_keep_their_distance_and_road_states_are_states():
     nxt = road_states(model, alt, seed=2)
     assert nxt.shape == (*model.p_x.shape, 3, 8) and nxt.min() >= 0
     assert nxt.max() < model.p_x.shape[0]
+
+
+# ---- phase 2's early stop (CausalConfig.stop_tolerance), for the refits of issue 21 ----
+
+
+def test_the_early_stop_measures_the_mean_bound_in_reward_units():
+    cfg = CausalConfig(stop_tolerance=0.005, stop_window=1, gamma=0.99)
+    rows = [{"mean_value": 1.0}, {"mean_value": 2.0}]
+    assert not plateaued(rows, cfg, (0.0, 1.0))  # 1 -> 2 is 100% in normalised units
+    assert plateaued(rows, cfg, (3.0, 1.0))  # 301 -> 302 in reward units: 0.33%
+    assert not plateaued(rows, CausalConfig(stop_window=1), (3.0, 1.0))  # 0: never stops
+    with pytest.raises(Exception, match="stop_window must be an integer > 0"):
+        CausalConfig(stop_window=0)
+
+
+def test_an_early_stopped_fit_resumes_to_the_same_stop_and_weights(tmp_path, monkeypatch):
+    cfg = CausalConfig(model_epochs=1, value_epochs=12, stop_tolerance=1e6, stop_window=3, **SMALL)
+    whole = fit_causal(_arrays(), cfg, tmp_path / "whole", progress=False)
+    assert len(whole.history["phase2_value"]) == 4  # stopped once 3 epochs back existed
+    _kill_at(monkeypatch, 2)
+    with pytest.raises(KeyboardInterrupt):
+        fit_causal(_arrays(), cfg, tmp_path / "cut", progress=False)
+    monkeypatch.undo()
+    resumed = fit_causal(_arrays(), cfg, tmp_path / "cut", progress=False)
+    assert resumed.history["phase2_value"] == whole.history["phase2_value"]
+    for k, w in whole.tensors.items():
+        np.testing.assert_array_equal(resumed.tensors[k], w)

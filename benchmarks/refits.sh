@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Issue 21, item 5: refits at the paper's rates on the remade datasets (item 4), resumable:
+# rerun the same command and each fit continues from its last epoch. Never into the
+# package: the checkpoints go under $ROOT, and replace the packaged ones only by item 5's
+# rule (at least the return-to-go on 95% of states, and the higher Spearman away from
+# falls), and Hopper-mask2's causal one only after the pre-registered run that uses it.
+#   bash benchmarks/refits.sh causal     # the three causal refits, the paper's rule for p
+#   bash benchmarks/refits.sh box        # the same three with --propensity box (item 2)
+#   bash benchmarks/refits.sh cql        # CQL at the small budget, all 16 MuJoCo IDs
+# One fit a process, one thread: run two of these commands at once on two cores.
+set -euo pipefail
+ROOT=${REFITS_ROOT:-$HOME/.cache/confounded-envs/refits}
+THREE=(ConfoundedHopper-v5-mask2 ConfoundedWalker2d-v5-mask6 ConfoundedHalfCheetah-v5-mask1)
+envs() { for e in "$@"; do printf -- '--env\n%s\n' "$e"; done; }
+case ${1:?give causal, box or cql} in
+  causal) mapfile -t E < <(envs "${THREE[@]}")
+          python scripts/pretrain_potentials.py --budget refit --methods causal --out "$ROOT/paper" "${E[@]}" ;;
+  box)    mapfile -t E < <(envs "${THREE[@]}")
+          python scripts/pretrain_potentials.py --budget refit --methods causal --propensity box \
+            --out "$ROOT/box" "${E[@]}" ;;
+  cql)    mapfile -t E < <(python -c "import confounded_envs as c; [print(f'--env\n{i}') for i in c.ENV_IDS if 'Adroit' not in i]")
+          python scripts/pretrain_potentials.py --budget refit --methods cql --out "$ROOT/paper" "${E[@]}" ;;
+  *) echo "give causal, box or cql" >&2; exit 2 ;;
+esac
