@@ -41,9 +41,10 @@ from confounded_envs.benchmark.engines import MAX_SEEDS_PER_PROCESS
 from confounded_envs.config_fields import Flag, add_field_flags
 from confounded_envs.errors import UserError, run_cli
 
-# The default engine of `benchmark run`: sb3 until the learning check passes; its plan
-# (docs/results/plan_learning_check.yaml, on_pass) then makes it "auto".
-DEFAULT_ENGINE = "sb3"
+# The default engine of `benchmark run`. It was sb3 until the learning check passed; its
+# plan (docs/results/plan_learning_check.yaml, on_pass) made it "auto" (2026-12-18: pass
+# at stage 2, docs/results/learning_check.md).
+DEFAULT_ENGINE = "auto"
 
 __all__ = ["main", "build_parser"]
 

@@ -111,7 +111,7 @@ ENGINE_DEVIATIONS = {
         "first step (mid-episode too), not from the episode's history (no burn-in)",
     },
 }
-DEVIATIONS = ENGINE_DEVIATIONS["sb3"]  # what SB3 runs record (the default engine)
+DEVIATIONS = ENGINE_DEVIATIONS["sb3"]  # what SB3 runs record
 RESIDUAL_DEVIATION = (
     "paper: 'Num Residual Blocks 2' for the online nets; default here: the plain MLP of "
     "--net-arch (see --residual-blocks)"
@@ -292,7 +292,9 @@ class RunConfig:
     """the SAC hyperparameters"""
     engine: str = "sb3"
     """who trains SAC: sb3 (a process a seed), batched (the seeds of an env stacked
-    in one process) or recurrent (method recurrent only, its seeds stacked)"""
+    in one process) or recurrent (method recurrent only, its seeds stacked). This is a
+    config's own default; ``benchmark run`` resolves its ``--engine auto`` default per
+    arm (batched; sb3 for framestack; recurrent for recurrent)"""
     precision: str = "fp32"
     """batched: bf16 matmuls with fp32 master weights (fp32 where the CPU lacks bf16;
     what was applied is recorded in config.json)"""

@@ -323,7 +323,8 @@ def test_run_defaults_are_the_configs_defaults(no_training, tmp_path, monkeypatc
     monkeypatch.chdir(tmp_path)
     assert main(_run("--seeds", "1")) == 0
     out = str((tmp_path / "runs" / "bench").resolve())
-    assert no_training == [[RunConfig(ENV, "none", 0, out=out)]]
+    # every default is the config's, but the engine: the CLI's "auto" picks batched here
+    assert no_training == [[RunConfig(ENV, "none", 0, out=out, engine="batched")]]
     no_training.clear()
     flags = ["--steps", "300", "--eval-every", "100", "--net-arch", "64,64", "--q-lr", "1e-4"]
     flags += ["--engine", "batched", "--precision", "bf16", "--policy-frequency", "3"]

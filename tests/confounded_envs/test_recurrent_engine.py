@@ -123,17 +123,18 @@ def test_killed_run_resumes_bit_identically(tmp_path, monkeypatch):
 
 
 def test_the_method_chooses_its_engine_and_units_keep_engines_apart(tmp_path, monkeypatch):
-    assert engines_for(None, ["none", "recurrent"]) == {"sb3": ["none"], "recurrent": ["recurrent"]}
-    assert engines_for("auto", ["causal", "recurrent"]) == {
-        "batched": ["causal"], "recurrent": ["recurrent"]
-    }  # fmt: skip
-    # The learning check's plan makes "auto" the default: then too every arm finds its engine.
-    import confounded_envs.benchmark.cli as cli
-
-    monkeypatch.setattr(cli, "DEFAULT_ENGINE", "auto")
+    # the default is "auto" (since the learning check passed): every arm finds its engine
     assert engines_for(None, ["none", "framestack", "recurrent"]) == {
         "batched": ["none"], "sb3": ["framestack"], "recurrent": ["recurrent"]
     }  # fmt: skip
+    assert engines_for("auto", ["causal", "recurrent"]) == {
+        "batched": ["causal"], "recurrent": ["recurrent"]
+    }  # fmt: skip
+    # with sb3 as the default (a caller's choice), recurrent still runs on its own engine
+    import confounded_envs.benchmark.cli as cli
+
+    monkeypatch.setattr(cli, "DEFAULT_ENGINE", "sb3")
+    assert engines_for(None, ["none", "recurrent"]) == {"sb3": ["none"], "recurrent": ["recurrent"]}
     assert engines_for("batched", ["recurrent"]) == {"batched": ["recurrent"]}  # refused later
     recurrent = [_cfg(tmp_path, seed=s) for s in range(2)]
     batched = [replace(c, method="none", engine="batched") for c in recurrent]
