@@ -150,6 +150,11 @@ class CausalConfig:
 
     def __post_init__(self) -> None:
         check_config(self)
+        if self.propensity == "box" and self.min_action_gap <= 0:
+            raise UserError(
+                "bad CausalConfig: propensity='box' needs min_action_gap > 0 (the box's "
+                "half-width): at 0 every p is 0 and the bound is its ceiling; give e.g. 0.1"
+            )
         if not self.log_density_min < self.log_density_max:
             raise UserError(
                 f"bad CausalConfig: log_density_min ({self.log_density_min}) must be below "

@@ -82,6 +82,8 @@ def test_a_fit_with_the_box_rule_records_its_p(tmp_path):
 def test_an_unknown_rule_is_refused_in_the_library_and_on_the_command_line(capsys):
     with pytest.raises(Exception, match="propensity must be one of 'paper', 'box', got 'bx'"):
         CausalConfig(propensity="bx")
+    with pytest.raises(Exception, match="propensity='box' needs min_action_gap > 0"):
+        CausalConfig(propensity="box", min_action_gap=0.0)
     from potentials.fit import parse_args
 
     with pytest.raises(SystemExit) as e:
