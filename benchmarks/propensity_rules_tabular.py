@@ -34,7 +34,7 @@ GAMMA = 0.9
 SIGMAS = (0.1, 0.2, 0.4)
 EXPERTISE = (1.0, 0.0, -1.0)
 RULES: dict[str, dict] = {
-    "theorem (P(x|s))": {"rule": "theorem"},
+    "Theorem 1 (cell probability)": {"rule": "theorem"},
     "paper (gap 0.1)": {"rule": "paper", "gap": 0.1},
     "box 0.1": {"rule": "box", "gap": 0.1},
     "box 0.3": {"rule": "box", "gap": 0.3},

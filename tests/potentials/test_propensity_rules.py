@@ -210,3 +210,23 @@ def test_an_early_stopped_fit_resumes_to_the_same_stop_and_weights(tmp_path, mon
     assert resumed.history["phase2_value"] == whole.history["phase2_value"]
     for k, w in whole.tensors.items():
         np.testing.assert_array_equal(resumed.tensors[k], w)
+
+
+def test_the_committed_tabular_report_parses_into_complete_rows():
+    """docs/results/propensity_rules_tabular.md: every row has every column (a '|' in a
+    cell would split it), 3 forms x 3 behaviours x 3 spreads x 6 rules."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location(
+        "plot_propensity_rules", root / "benchmarks" / "plot_propensity_rules.py"
+    )
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    tables = mod.read_tables((root / "docs/results/propensity_rules_tabular.md").read_text())
+    assert set(tables) == {"behaviour", "fit", "max"}
+    for rows in tables.values():
+        assert len(rows) == 3 * 3 * 6
+        assert all(0 <= float(r["p median"]) <= 1 for r in rows)
