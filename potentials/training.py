@@ -125,11 +125,15 @@ class Trainer:
         progress: bool = True,
         data_fingerprint: str | None = None,
         extendable: tuple[str, ...] = (),
+        defaults: dict[str, Any] | None = None,
     ):
         """``extendable``: config keys that may grow between runs (the last phase's epochs):
         rerunning with more epochs continues the fit; the result equals a fit run with
-        that many epochs from the start (nothing depends on the total)."""
+        that many epochs from the start (nothing depends on the total). ``defaults``: the
+        config's defaults; a key a saved config lacks (a setting added since, whose
+        default keeps the old behaviour) reads as its default."""
         self.extendable = extendable
+        self.defaults = defaults or {}
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.progress = progress
@@ -152,6 +156,7 @@ class Trainer:
             progress=progress,
             data_fingerprint=arrays.fingerprint(),
             extendable=(extendable,),
+            defaults=dataclasses.asdict(type(cfg)()),
         )
 
     def _check_data(self, fingerprint: str) -> None:
@@ -171,6 +176,8 @@ class Trainer:
 
         if path.exists():  # the shared rule (confounded_envs.resume); only epochs may grow
             saved, now = json.loads(path.read_text()), json.loads(text)
+            added = {k: v for k, v in self.defaults.items() if k not in saved}
+            saved = {**json.loads(json.dumps(added, default=str)), **saved}
             changed = changed_settings(saved, now, mutable=self.extendable)
             if changed:
                 raise ConfigMismatch(

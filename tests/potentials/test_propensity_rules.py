@@ -230,3 +230,28 @@ def test_the_committed_tabular_report_parses_into_complete_rows():
     for rows in tables.values():
         assert len(rows) == 3 * 3 * 6
         assert all(0 <= float(r["p median"]) <= 1 for r in rows)
+
+
+def test_a_fit_made_before_the_new_settings_resumes_and_a_changed_one_is_refused(tmp_path):
+    """A config.json without propensity / stop_* (a fit from before they existed) reads
+    them as their defaults, which keep the old behaviour; a changed value is refused."""
+    import json
+
+    from potentials.training import ConfigMismatch
+
+    cfg = CausalConfig(model_epochs=1, value_epochs=1, **SMALL)
+    first = fit_causal(_arrays(), cfg, tmp_path, progress=False)
+    path = tmp_path / "config.json"
+    old = json.loads(path.read_text())
+    for key in ("propensity", "stop_tolerance", "stop_window"):
+        del old[key]
+    path.write_text(json.dumps(old))
+    again = fit_causal(_arrays(), cfg, tmp_path, progress=False)  # resumes: nothing to do
+    assert again.history == first.history
+    with pytest.raises(ConfigMismatch, match="propensity"):
+        fit_causal(
+            _arrays(),
+            CausalConfig(propensity="box", **{**SMALL}, model_epochs=1, value_epochs=1),
+            tmp_path,
+            progress=False,
+        )
