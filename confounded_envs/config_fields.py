@@ -96,14 +96,20 @@ def _ok(kind: str, value: Any) -> bool:
     return True
 
 
+_CHOICES: dict[type, dict[str, tuple[Any, ...]]] = {}  # every config's __post_init__ asks
+
+
 def literal_choices(cls: type) -> dict[str, tuple[Any, ...]]:
-    """The fields of dataclass ``cls`` annotated ``Literal[...]``, and their values."""
-    hints = typing.get_type_hints(cls)
-    return {
-        f.name: typing.get_args(hints[f.name])
-        for f in dataclasses.fields(cls)
-        if typing.get_origin(hints[f.name]) is typing.Literal
-    }
+    """The fields of dataclass ``cls`` annotated ``Literal[...]``, and their values
+    (worked out once a class: its annotations do not change)."""
+    if cls not in _CHOICES:
+        hints = typing.get_type_hints(cls)
+        _CHOICES[cls] = {
+            f.name: typing.get_args(hints[f.name])
+            for f in dataclasses.fields(cls)
+            if typing.get_origin(hints[f.name]) is typing.Literal
+        }
+    return _CHOICES[cls]
 
 
 def check_config(cfg: Any) -> None:

@@ -25,9 +25,22 @@ class MixedResumeError(UserError):
 
 
 def changed_settings(
-    saved: Mapping[str, Any], now: Mapping[str, Any], mutable: Iterable[str] = ()
+    saved: Mapping[str, Any],
+    now: Mapping[str, Any],
+    mutable: Iterable[str] = (),
+    defaults: Mapping[str, Any] | None = None,
 ) -> list[str]:
-    """The names of the settings that differ, sorted; ``mutable`` ones may change."""
+    """The names of the settings that differ, sorted; ``mutable`` ones may change.
+
+    ``defaults``: the settings' defaults, in the form ``saved`` has (e.g. JSON-decoded).
+    A setting ``saved`` lacks (added since it was written, its default keeping the old
+    behaviour) reads as its default.
+
+        >>> now = {"lr": 1e-3, "rule": "paper"}
+        >>> changed_settings({"lr": 1e-3}, now, defaults={"rule": "paper"})
+        []
+    """
+    saved = {**(defaults or {}), **saved}
     keys = (set(saved) | set(now)) - set(mutable)
     return sorted(k for k in keys if saved.get(k) != now.get(k))
 

@@ -279,9 +279,13 @@ def compare_rules(
     out: dict[Form, dict[str, RuleResult]] = {f: {} for f in forms}
     for name, kwargs in rules.items():
         w = data_weight(model, grid, **kwargs)
+        median = _weighted_median(w, model.p_x)
+        bounds: dict[str, np.ndarray] = {}  # each outer form's, solved once
         for form in forms:
             outer = "behaviour" if form == "fit" else form
-            v = causal_bound(model, cmdp.b, gamma, outer, tol=tol, weight=w)[0]
+            if outer not in bounds:
+                bounds[outer] = causal_bound(model, cmdp.b, gamma, outer, tol=tol, weight=w)[0]
+            v = bounds[outer]
             if form == "fit":  # from the behaviour form's bound: close, so fewer iterations
                 gap = kwargs.get("gap", 0.1)
                 alt = pushed_alternatives(model.p_x, grid, gap, 25, road_draws, 0)
@@ -291,6 +295,6 @@ def compare_rules(
                 tightness=float(np.mean((v - v_star) / (ceiling - v_star))),
                 spearman_behaviour=float(stats.spearmanr(v, v_beh).statistic),
                 spearman_optimal=float(stats.spearmanr(v, v_star).statistic),
-                weight_median=_weighted_median(w, model.p_x),
+                weight_median=median,
             )
     return out

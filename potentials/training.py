@@ -133,7 +133,8 @@ class Trainer:
         config's defaults; a key a saved config lacks (a setting added since, whose
         default keeps the old behaviour) reads as its default."""
         self.extendable = extendable
-        self.defaults = defaults or {}
+        # compared with a JSON-decoded config.json, so in the same form (tuples as lists)
+        self.defaults = json.loads(json.dumps(defaults or {}, default=str))
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.progress = progress
@@ -176,9 +177,7 @@ class Trainer:
 
         if path.exists():  # the shared rule (confounded_envs.resume); only epochs may grow
             saved, now = json.loads(path.read_text()), json.loads(text)
-            added = {k: v for k, v in self.defaults.items() if k not in saved}
-            saved = {**json.loads(json.dumps(added, default=str)), **saved}
-            changed = changed_settings(saved, now, mutable=self.extendable)
+            changed = changed_settings(saved, now, self.extendable, self.defaults)
             if changed:
                 raise ConfigMismatch(
                     f"{self.run_dir} holds a fit made with another configuration "
