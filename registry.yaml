@@ -8,6 +8,15 @@
 #              uniform random policy; sac: full-state SAC at the evidence plan's budget),
 #              each with its command, budget and date; written by
 #              benchmarks/reference_scores.py.
+#              datasets: the current version of the task's offline SAC level datasets
+#              (confounded/<name>/<level>-v<version>) and how `python -m potentials.collect
+#              --task <base>` makes them: each level is the behaviour SAC's snapshot at the
+#              first episode end where the mean of its last 10 training returns reaches
+#              the level's target; steps caps training. v1 (issue 21's remake): experts
+#              near 40% of full-state SAC at 1M in public reports, medium at 1/3 and
+#              simple at 1/10 of the way from the random policy's return to the expert's
+#              (D4RL's "medium" is a third of its expert). v0, the fixed budgets of
+#              5k-120k steps the packaged potentials were fitted on, is docs/datasets.md's.
 # checkpoints: per env ID and shaping method, a pretrained potential: the safetensors
 #              weights path (relative to the confounded_envs package), its sha256 and
 #              the sha256 of the JSON metadata beside it. Users add their own with a
@@ -19,6 +28,7 @@ tasks:
     obs_dim: 11
     max_episode_steps: 1000
     beta: {causal: 0.1, cql: 0.1, trex: 1.0}
+    datasets: {version: 1, steps: 300000, target_returns: {simple: 145, medium: 445, expert: 1300}}
     masks:
       "1": torso angle
       "2": thigh joint angle
@@ -39,6 +49,7 @@ tasks:
     obs_dim: 17
     max_episode_steps: 1000
     beta: {causal: 0.001, cql: 0.001, trex: 1.0}
+    datasets: {version: 1, steps: 400000, target_returns: {simple: 150, medium: 1150, expert: 4000}}
     masks:
       "1": torso angle
       "3": back shin joint angle
@@ -54,6 +65,7 @@ tasks:
     obs_dim: 17
     max_episode_steps: 1000
     beta: {causal: 0.1, cql: 0.01, trex: 1.0}
+    datasets: {version: 1, steps: 500000, target_returns: {simple: 180, medium: 600, expert: 1800}}
     masks:
       "6": left leg (knee) joint angle
       "8": torso x-velocity
@@ -69,6 +81,7 @@ tasks:
     obs_dim: 105
     max_episode_steps: 1000
     beta: {causal: 0.001, cql: 0.001, trex: 1.0}
+    datasets: {version: 1, steps: 500000, target_returns: {simple: 110, medium: 470, expert: 1500}}
     masks:
       "13": torso x-velocity
       "16": torso angular velocity about x

@@ -58,6 +58,7 @@ __all__ = [
     "REGISTRY_ENV_VAR",
     "CHECKPOINTS_ENV_VAR",
     "TaskEntry",
+    "DatasetRecipe",
     "CheckpointEntry",
     "CheckpointNotFoundError",
     "RegistryError",
@@ -115,6 +116,24 @@ class TaskEntry:
     requires: str | None = None
     ref_scores: dict[str, RefScore] = field(default_factory=dict)
     """reference returns by policy (:data:`REF_POLICIES`), for normalised scores"""
+    datasets: DatasetRecipe | None = None
+    """how ``potentials.collect`` makes the task's current offline datasets"""
+
+
+@dataclass(frozen=True)
+class DatasetRecipe:
+    """The current version of a task's SAC level datasets and how they are made.
+
+    Each level is the behaviour SAC's snapshot at the first episode end where its
+    recent mean training return reaches the level's target; ``steps`` caps training.
+    ``python -m potentials.collect --task T`` follows it and writes
+    ``confounded/<name>/<level>-v<version>``.
+    """
+
+    version: int
+    target_returns: dict[str, float]
+    """level -> target return, increasing in the order given"""
+    steps: int
 
 
 REF_POLICIES = ("random", "sac")
@@ -198,7 +217,25 @@ def _parse_task(base_id: str, t: Any, source: Path) -> TaskEntry:
         masks={_mask_key(k, source, f"{where}.masks"): str(v) for k, v in masks.items()},
         requires=None if t.get("requires") is None else str(t["requires"]),
         ref_scores=_parse_refs(t.get("ref_scores"), source, f"{where}.ref_scores"),
+        datasets=_parse_recipe(t.get("datasets"), source, f"{where}.datasets"),
     )
+
+
+def _parse_recipe(r: Any, source: Path, where: str) -> DatasetRecipe | None:
+    if r is None:
+        return None
+    r = _mapping(r, source, where)
+    for key in ("version", "target_returns", "steps"):
+        if key not in r:
+            raise _fail(source, where, f"lacks '{key}:'.")
+    targets = _mapping(r["target_returns"], source, f"{where}.target_returns")
+    values = [_number(v, source, f"{where}.target_returns.{k}", float) for k, v in targets.items()]
+    if not values or any(b <= a for a, b in zip(values, values[1:], strict=False)):
+        raise _fail(source, f"{where}.target_returns", "must increase level by level.")
+    version, steps = (_number(r[k], source, f"{where}.{k}", int) for k in ("version", "steps"))
+    if version < 0 or steps <= 0:
+        raise _fail(source, where, "needs version >= 0 and steps > 0.")
+    return DatasetRecipe(version, dict(zip(map(str, targets), values, strict=True)), steps)
 
 
 def _parse_refs(refs: Any, source: Path, where: str) -> dict[str, RefScore]:
@@ -392,8 +429,9 @@ def fit_command(env_id: str, method: str, task: TaskEntry | None) -> str:
     if task and task.requires:  # Adroit: the D4RL data (SAC cannot make it from scratch)
         ds = " ".join(f"--dataset D4RL/{name}/{lv}-v2" for lv in ("human", "cloned", "expert"))
     else:
+        version = task.datasets.version if task and task.datasets else 0
         levels = ("simple", "medium", "expert")
-        ds = " ".join(f"--dataset confounded/{name}/{lv}-v0" for lv in levels)
+        ds = " ".join(f"--dataset confounded/{name}/{lv}-v{version}" for lv in levels)
     return (
         f"python -m potentials.fit --env {env_id} --method {method} {ds} "
         "--out checkpoints --register"

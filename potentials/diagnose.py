@@ -20,8 +20,8 @@ observation: its statistics are the "no dependence" reference level.
 Usage::
 
     python -m potentials.diagnose --task Hopper-v5 \\
-        --dataset confounded/hopper/simple-v0 --dataset confounded/hopper/medium-v0 \\
-        --dataset confounded/hopper/expert-v0 [--n 2000] [--seed 0] [--dims all|1,2,3] \\
+        --dataset confounded/hopper/simple-v1 --dataset confounded/hopper/medium-v1 \\
+        --dataset confounded/hopper/expert-v1 [--n 2000] [--seed 0] [--dims all|1,2,3] \\
         [--gamma 0.99] [--out docs/diagnostics/hopper]
 
 writes ``rcit.csv``, ``rcit.json`` and ``rcit.png`` under ``--out`` and prints a

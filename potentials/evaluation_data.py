@@ -3,7 +3,8 @@
 A checkpoint's data is either its fitting datasets (``minari``: ``metadata.datasets`` in the
 local Minari directory) or the task's committed sample (``sample``:
 ``tests/data/<task>_sample.npz`` of a source checkout, 5000 seeded rows of the pooled
-simple, medium and expert datasets; a wheel install has none). Either way an
+simple, medium and expert datasets, ``<task>_sample_v<N>.npz`` for the datasets' version
+N > 0; a wheel install has none). Either way an
 :class:`EvalData` holds the masked observations, the discounted return-to-go of the
 rewards normalised with the checkpoint's own statistics (the potential's units) and the
 steps from each state to a termination.
@@ -24,6 +25,7 @@ when present.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -35,6 +37,7 @@ from confounded_envs.errors import UserError
 from confounded_envs.masks import Mask
 from confounded_envs.potential import MLPPotential
 from confounded_envs.registry import package_registry
+from potentials.minari_io import NAMESPACE, dataset_version
 
 __all__ = [
     "ROOT",
@@ -83,10 +86,17 @@ class EvalData:
     exact_terminations: bool
 
 
-def committed_sample(base_id: str) -> Path | None:
-    """``tests/data/<task>_sample.npz`` of ``base_id``, if this checkout has it."""
+def committed_sample(base_id: str, datasets: Sequence[str] = ()) -> Path | None:
+    """The committed sample of ``base_id``'s data, if this checkout has it.
+
+    ``datasets`` (a checkpoint's fitting data) picks the data version: the v0 sample is
+    ``tests/data/<task>_sample.npz``, a later one ``<task>_sample_v<N>.npz``, so that a
+    checkpoint is judged on a sample of the datasets it was fitted on.
+    """
     task = package_registry().task(base_id)
-    path = ROOT / "tests" / "data" / f"{task.name if task else '?'}_sample.npz"
+    ours = [v for ds in datasets if ds.startswith(NAMESPACE + "/") and (v := dataset_version(ds))]
+    suffix = f"_v{max(ours)}" if ours else ""
+    path = ROOT / "tests" / "data" / f"{task.name if task else '?'}_sample{suffix}.npz"
     return path if task is not None and path.is_file() else None
 
 
@@ -257,5 +267,5 @@ def eval_data(
         return None
     if mode == "minari" or (mode == "auto" and _all_local(meta.datasets)):
         return minari_data(meta, max_states, cache)
-    sample = committed_sample(meta.base_id)
+    sample = committed_sample(meta.base_id, meta.datasets)
     return sample_data(meta, sample) if sample is not None else None

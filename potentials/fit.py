@@ -2,8 +2,8 @@
 
 Example:
     python -m potentials.fit --env ConfoundedHopper-v5-mask2 --method causal \\
-        --dataset confounded/hopper/simple-v0 --dataset confounded/hopper/medium-v0 \\
-        --dataset confounded/hopper/expert-v0 --out checkpoints --register
+        --dataset confounded/hopper/simple-v1 --dataset confounded/hopper/medium-v1 \\
+        --dataset confounded/hopper/expert-v1 --out checkpoints --register
 
 writes ``checkpoints/ConfoundedHopper-v5-mask2/causal.{safetensors,json}`` (and the
 fit's snapshots and CSV logs in ``causal.run/``), prints the ``registry.yaml``

@@ -1,8 +1,9 @@
 """Finding, fetching and writing Minari datasets (local first; the remote only when asked).
 
-Dataset IDs made by ``potentials.collect`` are ``confounded/<name>/<level>-v0``,
+Dataset IDs made by ``potentials.collect`` are ``confounded/<name>/<level>-v<N>``,
 ``<name>`` being the task's short name in ``registry.yaml`` (``hopper``,
-``halfcheetah``, ...). Official Minari IDs (``mujoco/hopper/expert-v0``,
+``halfcheetah``, ...) and ``<N>`` its current dataset version there (``datasets:``;
+the tiny data is ``-v0``). Official Minari IDs (``mujoco/hopper/expert-v0``,
 ``D4RL/door/human-v2``) work the same way once they are in the local Minari
 directory (``$MINARI_DATASETS_PATH``, default ``~/.minari/datasets``).
 ``download=True`` tries Minari's remote, and fails within seconds when it is not
@@ -39,6 +40,7 @@ __all__ = [
     "DatasetUnreachableError",
     "DatasetExistsError",
     "dataset_id",
+    "dataset_version",
     "dataset_path",
     "datasets_root",
     "is_local",
@@ -79,11 +81,25 @@ class DatasetExistsError(UserError, FileExistsError):
     """The dataset to write is already there and ``overwrite`` was not given."""
 
 
-def dataset_id(base_id: str, level: str, version: int = 0) -> str:
-    """``("Hopper-v5", "expert")`` -> ``"confounded/hopper/expert-v0"`` (registry.yaml's name)."""
+def dataset_id(base_id: str, level: str, version: int | None = None) -> str:
+    """``("Hopper-v5", "expert")`` -> ``"confounded/hopper/expert-v1"``.
+
+    The name is registry.yaml's; ``version`` defaults to the task's current dataset
+    version there (``datasets: version:``) for the levels its recipe names, else 0
+    (the tiny data, levels of one's own, a task without a recipe).
+    """
     task = package_registry().task(base_id)
     name = task.name if task else base_id.split("-")[0].lower()
+    if version is None:
+        recipe = task.datasets if task else None
+        version = recipe.version if recipe and level in recipe.target_returns else 0
     return f"{NAMESPACE}/{name}/{level}-v{version}"
+
+
+def dataset_version(dataset_id: str) -> int | None:
+    """The ``N`` of an ID's ``-vN`` (``confounded/hopper/expert-v1`` -> 1), or None."""
+    tail = dataset_id.rsplit("-v", 1)
+    return int(tail[1]) if len(tail) == 2 and tail[1].isdigit() else None
 
 
 def datasets_root() -> Path:
@@ -130,8 +146,29 @@ def local_command(dataset_id: str) -> str | None:
         extra = "" if level == "tiny" else f" --levels {level}"
         return f"python -m potentials.collect --task {task} --tiny{extra}"
     if level in ("simple", "medium", "expert"):  # the three come from one SAC run
-        return f"python -m potentials.collect --task {task} --levels simple,medium,expert"
+        return _sac_levels_command(task, dataset_id)
     return f"python -m potentials.collect --task {task} --levels {level}"
+
+
+def _sac_levels_command(task: str, dataset_id: str) -> str:
+    """The command for a SAC level: the registry's recipe for its current version."""
+    entry = package_registry().task(task)
+    current = entry.datasets.version if entry and entry.datasets else 0
+    found = dataset_version(dataset_id)
+    version = current if found is None else found
+    if entry and entry.datasets and version == current:
+        return f"python -m potentials.collect --task {task}"
+    budgets = V0_BUDGETS.get(task, V0_BUDGETS["other"]) if version == 0 else None
+    flags = f" --budgets {','.join(map(str, budgets))}" if budgets else ""
+    return (
+        f"python -m potentials.collect --task {task} --levels simple,medium,expert"
+        f"{flags} --dataset-version {version}"
+    )
+
+
+# The fixed SAC budgets of the v0 datasets (2026-12-14, docs/datasets.md's history),
+# which the packaged potentials were fitted on; v1 and later are registry.yaml's.
+V0_BUDGETS = {"Hopper-v5": (10_000, 40_000, 120_000), "other": (5_000, 20_000, 50_000)}
 
 
 def collect_command(dataset_id: str) -> str:

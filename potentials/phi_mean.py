@@ -49,7 +49,7 @@ def phi_mean_of(ckpt: Checkpoint, transitions=None) -> tuple[float, str]:
     fitting data, already masked) or, when not given, the checkpoint's own datasets.
     """
     meta = ckpt.metadata
-    sample = committed_sample(meta.base_id)
+    sample = committed_sample(meta.base_id, meta.datasets)
     if sample is not None:
         obs, label = sample_obs(meta, sample), sample_label(sample)
     else:

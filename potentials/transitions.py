@@ -9,8 +9,8 @@ for diagnostics.
 
 Example (needs the datasets: ``python -m potentials.collect --task Hopper-v5``):
     >>> from potentials.transitions import load_transitions
-    >>> tr = load_transitions(["confounded/hopper/simple-v0",  # doctest: +SKIP
-    ...                        "confounded/hopper/expert-v0"], "ConfoundedHopper-v5-mask2")
+    >>> tr = load_transitions(["confounded/hopper/simple-v1",  # doctest: +SKIP
+    ...                        "confounded/hopper/expert-v1"], "ConfoundedHopper-v5-mask2")
     >>> tr.obs.shape[1], tr.hidden_obs.shape[1]       # 10 visible, 1 hidden  # doctest: +SKIP
     (10, 1)
 """
@@ -277,7 +277,7 @@ def load_transitions(
     """Load and pool Minari datasets as transitions masked for ``env_id``.
 
     Args:
-        dataset_ids: local Minari IDs (``confounded/hopper/expert-v0``, or official ones
+        dataset_ids: local Minari IDs (``confounded/hopper/expert-v1``, or official ones
             such as ``mujoco/hopper/expert-v0`` once downloaded).
         env_id: a confounded ID, e.g. ``ConfoundedHopper-v5-mask2``.
         download: try Minari's remote for datasets that are not local.

@@ -2,13 +2,15 @@
 
     MINARI_DATASETS_PATH=data/minari python scripts/make_test_sample.py --task Hopper-v5
 
-Writes ``tests/data/<name>_sample.npz``: 5000 seeded rows of the pooled simple, medium
-and expert datasets, with the full observation, the raw discounted return-to-go
-(gamma 0.99), the number of remaining steps and whether the row's episode ends in a
-termination (``terminated_end``; samples made before it was recorded lack it), so a test
-can normalise the return-to-go with any checkpoint's reward statistics and compare the
-potential with it (``potentials.evaluation_data``). The datasets themselves stay out of
-git (they are large).
+Writes ``tests/data/<name>_sample.npz`` (``<name>_sample_v<N>.npz`` for the datasets'
+version N > 0, so that each checkpoint is judged on a sample of its own data): 5000
+seeded rows of the pooled simple, medium and expert datasets, with the full
+observation, the raw discounted return-to-go (gamma 0.99), the number of remaining
+steps and whether the row's episode ends in a termination (``terminated_end``; samples
+made before it was recorded lack it), so a test can normalise the return-to-go with any
+checkpoint's reward statistics and compare the potential with it
+(``potentials.evaluation_data``). The datasets themselves stay out of git (they are
+large).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 
 import confounded_envs
 from confounded_envs.registry import package_registry
+from potentials.minari_io import dataset_id, dataset_version
 from potentials.transitions import load_transitions
 
 
@@ -31,7 +34,7 @@ def main() -> None:
     args = p.parse_args()
     task = package_registry().tasks[args.task]
     env_id = confounded_envs.register_confounded(args.task, mask=[0])
-    ids = [f"confounded/{task.name}/{lv}-v0" for lv in ("simple", "medium", "expert")]
+    ids = [dataset_id(args.task, lv) for lv in ("simple", "medium", "expert")]
     tr = load_transitions(ids, env_id)
     full = np.empty((len(tr), task.obs_dim), dtype=np.float32)
     full[:, list(tr.mask)] = tr.hidden_obs
@@ -42,7 +45,9 @@ def main() -> None:
     remaining = np.repeat(ends, lengths) - np.arange(len(tr)) + 1
     terminated_end = np.repeat(tr.terminated[ends].astype(bool), lengths)
     rows = np.random.default_rng(0).choice(len(tr), size=args.n, replace=False)
-    out = Path(__file__).resolve().parents[1] / "tests" / "data" / f"{task.name}_sample.npz"
+    version = max(dataset_version(i) or 0 for i in ids)  # v0 keeps the name it had
+    suffix = f"_v{version}" if version else ""
+    out = Path(__file__).resolve().parents[1] / "tests" / "data" / f"{task.name}_sample{suffix}.npz"
     np.savez_compressed(
         out,
         obs=full[rows],

@@ -26,6 +26,7 @@ from confounded_envs.argparsing import positive_int
 from confounded_envs.checkpoints import sha256_file
 from confounded_envs.registry import PACKAGE_DIR, package_registry
 from potentials import checkpoint_report, fit
+from potentials.minari_io import dataset_id
 
 ROOT = PACKAGE_DIR.parent
 OUT = PACKAGE_DIR / "pretrained"
@@ -100,8 +101,8 @@ def base_of(env_id: str) -> str:
 
 
 def datasets_for(env_id: str) -> list[str]:
-    name = package_registry().tasks[base_of(env_id)].name
-    return [f"confounded/{name}/{lv}-v0" for lv in ("simple", "medium", "expert")]
+    """The task's current datasets (registry.yaml's version)."""
+    return [dataset_id(base_of(env_id), lv) for lv in ("simple", "medium", "expert")]
 
 
 def fit_one(

@@ -7,19 +7,25 @@ masked-out dims are true confounders of the logged actions.
 
 SAC levels (default)::
 
-    python -m potentials.collect --task Hopper-v5 --levels simple,medium,expert \\
+    python -m potentials.collect --task Hopper-v5     # registry.yaml's recipe (v1)
+    python -m potentials.collect --task Hopper-v5 --levels simple,medium,expert \
         --budgets 10000,40000,120000 --steps-per-level 100000
 
 trains one SB3 SAC policy (SB3 defaults; ``buffer_size`` capped at the largest
-budget, which changes nothing as the buffer never fills), snapshots it at each
-level's budget, records each level with its snapshot and writes
-``confounded/<name>/<level>-v0`` under ``$MINARI_DATASETS_PATH``. Actions are
+budget, which changes nothing as the buffer never fills) and snapshots it at each
+level: at the first episode end where the mean of the last 10 training returns
+reaches the level's target (``--target-returns``, by default the task's
+``datasets:`` entry in registry.yaml), or at fixed budgets (``--budgets``). It records
+each level with its snapshot and writes ``confounded/<name>/<level>-v<N>`` under
+``$MINARI_DATASETS_PATH`` (``N``: the registry's current version, or
+``--dataset-version``). Actions are
 recorded **stochastically** (the policy's squashed-Gaussian sample,
 ``predict(deterministic=False)``): the potentials need action variance. Training
 is resumable: the work dir ``<out-dir>/<task>/`` holds the latest model and replay
-buffer (every ``--checkpoint-every`` steps and at each budget), ``state.json``,
+buffer (every ``--checkpoint-every`` steps and at each level), ``state.json``,
 the level snapshots, ``train_log.csv`` and the recorded episodes; rerunning the
-same command after a kill continues from the latest checkpoint.
+same command after a kill continues from the latest checkpoint, and a larger last
+budget or step cap continues it further.
 
 Tiny data in seconds (tests, README demo)::
 
@@ -34,11 +40,12 @@ Other modes: ``--download ID ...`` (fetch official Minari IDs, e.g. the D4RL Adr
 data), ``--report [--doc docs/datasets.md]`` (the table of local datasets).
 Adroit tasks are refused: SAC does not learn them from scratch at these budgets.
 
-Modules: ``levels`` (levels, budgets, refused tasks), ``record`` (episodes of a policy),
-``tiny`` (scripted tiny data), ``workdir`` (SAC work dir and checkpoints), ``train``
-(SAC training and resume), ``snapshots`` (recording levels with their snapshots),
-``cache`` (recorded-episode cache), ``write`` (Minari datasets), ``report`` (the
-table), ``cli`` (the command line).
+Modules: ``levels`` (levels, budgets, target returns, refused tasks), ``record``
+(episodes of a policy), ``tiny`` (scripted tiny data), ``workdir`` (SAC work dir and
+checkpoints), ``train`` (SAC training to budgets or targets, resume, growing a
+buffer), ``snapshots`` (recording levels with their snapshots), ``cache``
+(recorded-episode cache), ``write`` (Minari datasets), ``report`` (the table), ``cli``
+(the command line).
 """
 
 from potentials.collect.behaviour_sac import collect_sac

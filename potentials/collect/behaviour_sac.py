@@ -1,4 +1,5 @@
-"""``collect_sac``: validate, train to the budgets (resumable), record the levels, write."""
+"""``collect_sac``: validate, train to the budgets or target returns (resumable), record
+the levels, write."""
 
 from __future__ import annotations
 
@@ -9,12 +10,17 @@ from typing import Any
 import gymnasium as gym
 
 from confounded_envs.errors import UserError
-from potentials.collect.levels import check_budgets, check_collectable, default_budgets
+from potentials.collect.levels import (
+    check_budgets,
+    check_collectable,
+    check_target_returns,
+    default_budgets,
+)
 from potentials.collect.progress import log
 from potentials.collect.record import returns
 from potentials.collect.snapshots import record_levels, write_sac_levels
-from potentials.collect.train import train_to_budgets
-from potentials.collect.workdir import SacRun, default_out_dir, load_state
+from potentials.collect.train import train_to_budgets, train_to_returns
+from potentials.collect.workdir import SacRun, default_out_dir, load_state, resolved_budgets
 
 __all__ = ["collect_sac"]
 
@@ -41,6 +47,8 @@ def _validate(
     budgets: Sequence[int] | None,
     steps: int,
     *,
+    target_returns: Sequence[float] | None,
+    dataset_version: int | None,
     steps_per_level: int | None,
     episodes_per_level: int | None,
     seed: int,
@@ -62,12 +70,23 @@ def _validate(
         ref_episodes=ref_episodes,
         max_episode_steps=max_episode_steps,
     )
-    budgets = list(budgets) if budgets else default_budgets(levels, steps)
-    check_budgets(levels, budgets)
+    if target_returns is not None:
+        if budgets:
+            raise UserError("give --budgets or --target-returns, not both.")
+        check_target_returns(levels, target_returns)
+        budgets = []
+    else:
+        budgets = list(budgets) if budgets else default_budgets(levels, steps)
+        check_budgets(levels, budgets)
+    if dataset_version is not None and dataset_version < 0:
+        raise UserError(f"dataset_version must be >= 0, got {dataset_version}.")
     return SacRun(
         base_id=base_id,
         levels=list(levels),
-        budgets=budgets,
+        budgets=list(budgets),
+        target_returns=None if target_returns is None else [float(t) for t in target_returns],
+        max_steps=steps if target_returns is not None else None,
+        dataset_version=dataset_version,
         # episodes_per_level, when given, wins: record exactly that many.
         steps_per_level=None if episodes_per_level is not None else steps_per_level,
         episodes_per_level=episodes_per_level,
@@ -76,19 +95,23 @@ def _validate(
         checkpoint_every=checkpoint_every,
         ref_episodes=ref_episodes,
         env_kwargs={"max_episode_steps": max_episode_steps} if max_episode_steps else {},
-        sac_kwargs=_sac_kwargs(budgets[-1], learning_starts),
+        sac_kwargs=_sac_kwargs(budgets[-1] if budgets else steps, learning_starts),
     )
 
 
 def _level_summary(recorded: dict[str, list[dict]], run: SacRun) -> dict[str, dict]:
+    targets: list[float | None] = [None] * len(run.levels)
+    if run.target_returns is not None:
+        targets = [*run.target_returns]
     return {
         lv: {
             "budget": b,
+            "target_return": target,
             "episodes": len(recorded[lv]),
             "steps": int(sum(len(e["rewards"]) for e in recorded[lv])),
             "mean_return": float(returns(recorded[lv]).mean()),
         }
-        for lv, b in zip(run.levels, run.budgets, strict=True)
+        for lv, b, target in zip(run.levels, run.budgets, targets, strict=True)
     }
 
 
@@ -97,6 +120,8 @@ def collect_sac(
     levels: Sequence[str] = ("simple", "medium", "expert"),
     budgets: Sequence[int] | None = None,
     steps: int = 120_000,
+    target_returns: Sequence[float] | None = None,
+    dataset_version: int | None = None,
     steps_per_level: int | None = 100_000,
     episodes_per_level: int | None = None,
     seed: int = 0,
@@ -112,6 +137,12 @@ def collect_sac(
 ) -> dict[str, Any]:
     """Train the full-state SAC behaviour policy, record the levels, write the datasets.
 
+    Each level is the SAC snapshot at its budget (``budgets``, default: fractions of
+    ``steps``) or, with ``target_returns``, at the first episode end where the recent
+    mean training return reaches the level's target (``steps`` then caps training).
+    ``dataset_version``: the written IDs' ``-v<N>`` (default: the task's current
+    version in registry.yaml; ``python -m potentials.collect --task T`` also follows
+    that entry's targets, see :func:`potentials.collect.cli.recipe_settings`).
     Resumable: rerun with the same arguments after a kill (``out_dir`` default:
     :func:`~potentials.collect.workdir.default_out_dir`). ``stop_after_steps`` stops
     (as a kill would) after the first checkpoint at or past that many steps (tests).
@@ -119,6 +150,8 @@ def collect_sac(
 
     Raises:
         UserError: a setting out of range, or a work dir made with other settings.
+        TargetNotReached: a target return unmet after ``steps`` (a rerun with a
+            larger ``steps`` continues).
     """
     from potentials.training import torch_threads
 
@@ -128,6 +161,8 @@ def collect_sac(
         levels,
         budgets,
         steps,
+        target_returns=target_returns,
+        dataset_version=dataset_version,
         out_dir=default_out_dir() if out_dir is None else out_dir,
         steps_per_level=steps_per_level,
         episodes_per_level=episodes_per_level,
@@ -146,7 +181,8 @@ def _collect(
 ) -> dict[str, Any]:
     state = load_state(run)
     run.work.mkdir(parents=True, exist_ok=True)
-    trained = train_to_budgets(run, state, progress, stop_after_steps)
+    train = train_to_budgets if run.target_returns is None else train_to_returns
+    trained = train(run, state, progress, stop_after_steps)
     summary: dict[str, Any] = {
         "resumed_from": trained.resumed_from,
         "timesteps": trained.timesteps,
@@ -157,6 +193,7 @@ def _collect(
     if trained.stopped:
         log(f"stopped after {trained.timesteps} steps (--stop-after-steps); rerun to resume")
         return summary
+    run = resolved_budgets(run, state)
     env = gym.make(base_id, **run.env_kwargs)
     recorded, meta = record_levels(run, env, state)
     summary["levels"] = _level_summary(recorded, run)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from confounded_envs.argparsing import (
     DefaultsHelpFormatter,
@@ -15,6 +17,7 @@ from confounded_envs.argparsing import (
     positive_int,
 )
 from confounded_envs.errors import UserError, run_cli
+from confounded_envs.registry import package_registry
 from potentials.collect.behaviour_sac import collect_sac
 from potentials.collect.levels import TINY_LEVELS, check_collectable
 from potentials.collect.progress import log
@@ -38,16 +41,45 @@ def _budgets(text: str) -> list[int]:
         ) from None
 
 
+def _returns(text: str) -> list[float]:
+    """Comma-separated finite numbers, e.g. 150,450,1300 (a return may be negative)."""
+    try:
+        values = [float(x) for x in text.split(",") if x]
+    except ValueError:
+        values = []
+    if not values or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"must be comma-separated numbers, got {text!r}")
+    return values
+
+
 def _add_sac_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("SAC levels")
     g.add_argument(
-        "--steps", type=positive_int, default=120_000, help="largest SAC budget without --budgets"
+        "--steps",
+        type=positive_int,
+        help="largest SAC budget without --budgets (default 120000); with target returns, "
+        "the most steps (default: the registry's)",
     )
-    g.add_argument(
+    how = g.add_mutually_exclusive_group()
+    how.add_argument(
         "--budgets",
         type=_budgets,
         help="SAC steps per level, increasing, e.g. 10000,40000,120000 "
         "(default: 1/12, 1/3 and 1 of --steps)",
+    )
+    how.add_argument(
+        "--target-returns",
+        type=_returns,
+        metavar="RETURNS",
+        help="a return per level, increasing, e.g. 150,450,1300: each level is the "
+        "snapshot at the first episode end where the mean of the last 10 training "
+        "returns reaches it (default, for simple/medium/expert levels of a task with a "
+        "'datasets:' entry in registry.yaml: that entry's targets)",
+    )
+    g.add_argument(
+        "--dataset-version",
+        type=nonnegative_int,
+        help="write confounded/<name>/<level>-v<N> (default: the registry's current version)",
     )
     g.add_argument(
         "--out-dir",
@@ -131,6 +163,31 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def recipe_settings(
+    base_id: str,
+    levels: Sequence[str],
+    budgets: Sequence[int] | None,
+    target_returns: Sequence[float] | None,
+    steps: int | None,
+) -> dict[str, Any]:
+    """``collect_sac``'s budgets, targets and steps: as given, or registry.yaml's recipe.
+
+    With neither budgets nor targets given, levels that the task's ``datasets:`` entry
+    names get that entry's targets and step cap, so ``--task T`` alone makes the
+    task's current datasets; otherwise the budgets default to fractions of ``steps``.
+    """
+    task = package_registry().task(base_id)
+    recipe = task.datasets if task else None
+    given = budgets is not None or target_returns is not None
+    if recipe and not given and set(levels) <= set(recipe.target_returns):
+        return {
+            "budgets": None,
+            "target_returns": [recipe.target_returns[lv] for lv in levels],
+            "steps": steps or recipe.steps,
+        }
+    return {"budgets": budgets, "target_returns": target_returns, "steps": steps or 120_000}
+
+
 def _collect(args: argparse.Namespace) -> list[str]:
     check_collectable(args.task)
     tiny = args.tiny or args.policy == "random"
@@ -150,8 +207,8 @@ def _collect(args: argparse.Namespace) -> list[str]:
     return collect_sac(
         args.task,
         levels,
-        budgets=args.budgets,
-        steps=args.steps,
+        **recipe_settings(args.task, levels, args.budgets, args.target_returns, args.steps),
+        dataset_version=args.dataset_version,
         steps_per_level=args.steps_per_level or 100_000,
         episodes_per_level=args.episodes_per_level,
         seed=args.seed,

@@ -1,7 +1,9 @@
-"""The levels a dataset can have, their SAC budgets, and the tasks that are refused."""
+"""The levels a dataset can have, their SAC budgets or target returns, and the tasks
+that are refused."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import gymnasium as gym
@@ -15,6 +17,7 @@ __all__ = [
     "LEVEL_FRACTIONS",
     "TINY_LEVELS",
     "check_budgets",
+    "check_target_returns",
     "check_collectable",
     "default_budgets",
 ]
@@ -82,4 +85,19 @@ def check_budgets(levels: Sequence[str], budgets: Sequence[int]) -> None:
     if any(b2 <= b1 for b1, b2 in zip(budgets, budgets[1:], strict=False)) or budgets[0] <= 0:
         raise UserError(
             f"budgets must be positive and increasing with the levels: {list(budgets)}."
+        )
+
+
+def check_target_returns(levels: Sequence[str], targets: Sequence[float]) -> None:
+    """One finite target return per level, strictly increasing (each a later snapshot)."""
+    if len(targets) != len(levels):
+        raise UserError(
+            f"{len(levels)} levels {list(levels)} but {len(targets)} target returns "
+            f"{list(targets)}."
+        )
+    if any(not math.isfinite(t) for t in targets) or any(
+        t2 <= t1 for t1, t2 in zip(targets, targets[1:], strict=False)
+    ):
+        raise UserError(
+            f"target returns must be finite and increasing with the levels: {list(targets)}."
         )

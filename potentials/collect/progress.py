@@ -7,6 +7,7 @@ import csv
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -70,14 +71,20 @@ def make_bar(enabled: bool, done: int, total: int, desc: str) -> Any:
     )
 
 
-def make_progress_callback(bar: Any, log: CsvLog) -> Any:
-    """An SB3 callback that feeds ``bar`` and ``log`` at the end of each episode."""
+def make_progress_callback(
+    bar: Any, log: CsvLog, stop_when: Callable[[float], bool] | None = None
+) -> Any:
+    """An SB3 callback that feeds ``bar`` and ``log`` at the end of each episode.
+
+    ``stop_when(recent_mean)`` true at an episode end stops ``learn`` there.
+    """
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Progress(BaseCallback):
         """tqdm bar (steps, recent mean return) and the CSV log."""
 
         def _on_step(self) -> bool:
+            go_on = True
             for info in self.locals.get("infos", []):
                 if "episode" in info:
                     mean = log.add(
@@ -85,8 +92,9 @@ def make_progress_callback(bar: Any, log: CsvLog) -> Any:
                     )
                     if bar is not None:
                         bar.set_postfix(ret=f"{mean:.0f}", refresh=False)
+                    go_on = go_on and not (stop_when is not None and stop_when(mean))
             if bar is not None:
                 bar.update(self.num_timesteps - bar.n)
-            return True
+            return go_on
 
     return Progress()

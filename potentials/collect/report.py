@@ -34,8 +34,11 @@ def _row(ds_id: str) -> str:
     lo, hi = meta.get("ref_min_score"), meta.get("ref_max_score")
     norm = f"{(rets.mean() - lo) / (hi - lo):.2f}" if lo is not None and hi != lo else "-"
     budget = meta.get("budget", "-")
+    target = meta.get("target_return", "-")  # a string for fixed budgets or older data
+    target = f"{target:g}" if isinstance(target, (int, float, np.number)) else "-"
     return (
-        f"| `{ds_id}` | {meta.get('level', '-')} | {budget or '-'} | {ds.total_episodes} | "
+        f"| `{ds_id}` | {meta.get('level', '-')} | {budget or '-'} | {target} | "
+        f"{ds.total_episodes} | "
         f"{ds.total_steps} | {rets.mean():.1f} | {rets.std():.1f} | {norm} | "
         f"`{meta.get('command', '-')}` |"
     )
@@ -44,13 +47,13 @@ def _row(ds_id: str) -> str:
 def report(prefix: str = f"{NAMESPACE}/") -> str:
     """Markdown table of the local datasets whose ID starts with ``prefix``."""
     rows = [
-        "| dataset | level | budget (SAC steps) | episodes | steps | return mean | "
-        "return std | normalised mean | command |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---|",
+        "| dataset | level | budget (SAC steps) | target return | episodes | steps | "
+        "return mean | return std | normalised mean | command |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     rows += [_row(ds_id) for ds_id in _local_ids(prefix)]
     if len(rows) == 2:
-        rows.append(f"| (no local datasets under {prefix} in {datasets_root()}) |||||||||")
+        rows.append(f"| (no local datasets under {prefix} in {datasets_root()}) ||||||||||")
     return "\n".join(rows)
 
 

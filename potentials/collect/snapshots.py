@@ -66,9 +66,13 @@ def _level(run: SacRun, env: gym.Env, state: dict, i: int) -> list[dict]:
 
 
 def _level_meta(run: SacRun, state: dict, i: int) -> dict[str, Any]:
-    b = run.budgets[i]
+    b, lv = run.budgets[i], run.levels[i]
+    reached = state["reached"].get(lv) if run.target_returns is not None else None
     return {
         "budget": b,
+        # How the budget was chosen: given, or the step the level's target was reached.
+        "target_return": reached["target"] if reached else "none (fixed budget)",
+        "recent_mean_at_snapshot": reached["recent_mean"] if reached else "not recorded",
         "seed": run.seed,
         "record_seed": _record_seed(run, i),
         "behaviour_policy": "SB3 SAC, full observation, stochastic actions",
@@ -119,4 +123,5 @@ def write_sac_levels(
             "apply a confounded env's mask with potentials.transitions.load_transitions."
         ),
         overwrite=overwrite,
+        version=run.dataset_version,
     )

@@ -1,4 +1,5 @@
-"""Training the SAC behaviour policy to the level budgets, resuming from the work dir."""
+"""Training the SAC behaviour policy to the level budgets or target returns, resuming
+from the work dir."""
 
 from __future__ import annotations
 
@@ -6,11 +7,20 @@ from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
+from confounded_envs.errors import UserError
 from potentials.collect.progress import CsvLog, log, make_bar, make_progress_callback
-from potentials.collect.workdir import SacRun, save_checkpoint
+from potentials.collect.workdir import RECENT_EPISODES, SacRun, save_checkpoint
 
-__all__ = ["Trained", "train_to_budgets"]
+__all__ = ["TargetNotReached", "Trained", "grow_buffer", "train_to_budgets", "train_to_returns"]
+
+# The arrays of an SB3 ReplayBuffer, one row per stored transition.
+_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+class TargetNotReached(UserError):
+    """A level's target return was not reached within the step cap."""
 
 
 @dataclass
@@ -38,6 +48,7 @@ def _load_or_create(run: SacRun, state: dict[str, Any]) -> tuple[Any, int]:
     latest = state["latest"]
     model = SAC.load(run.work / latest["model"], env=env, device="cpu")
     model.load_replay_buffer(run.work / latest["buffer"])
+    grow_buffer(model, run.sac_kwargs["buffer_size"])
     # A fresh seed per resume point: the resumed run is reproducible, if not identical.
     model.set_random_seed(run.seed + model.num_timesteps)
     log(f"resuming {run.base_id} from {model.num_timesteps} steps ({run.work})")
@@ -47,19 +58,14 @@ def _load_or_create(run: SacRun, state: dict[str, Any]) -> tuple[Any, int]:
 def train_to_budgets(
     run: SacRun, state: dict[str, Any], progress: bool, stop_after_steps: int | None
 ) -> Trained:
-    """Train to the largest budget, checkpointing at every target (see ``SacRun.targets``).
+    """Train to the largest budget, checkpointing at each of ``SacRun.checkpoint_steps``.
 
     ``stop_after_steps`` stops, as a kill would, after the first checkpoint at or past it.
     """
-    from confounded_envs.benchmark.split_lr_sac import without_log_folder
-
-    model, resumed_from = _load_or_create(run, state)
-    without_log_folder(model)
-    csv_log = CsvLog(run.work / "train_log.csv", resume_at=model.num_timesteps)
-    bar = make_bar(progress, model.num_timesteps, run.max_budget, f"SAC {run.base_id}")
+    model, resumed_from, csv_log, bar = _start(run, state, progress)
     callback = make_progress_callback(bar, csv_log)
     stopped = False
-    for target in run.targets:
+    for target in run.checkpoint_steps:
         if model.num_timesteps >= target:
             continue
         model.learn(
@@ -77,3 +83,104 @@ def train_to_budgets(
     if bar is not None:
         bar.close()
     return Trained(resumed_from, model.num_timesteps, stopped)
+
+
+def _start(run: SacRun, state: dict[str, Any], progress: bool) -> tuple[Any, int, CsvLog, Any]:
+    """The model (fresh or resumed), the step it resumed from, its CSV log and tqdm bar."""
+    from confounded_envs.benchmark.split_lr_sac import without_log_folder
+
+    model, resumed_from = _load_or_create(run, state)
+    without_log_folder(model)
+    csv_log = CsvLog(
+        run.work / "train_log.csv", resume_at=model.num_timesteps, window=RECENT_EPISODES
+    )
+    bar = make_bar(progress, model.num_timesteps, run.max_budget, f"SAC {run.base_id}")
+    return model, resumed_from, csv_log, bar
+
+
+def grow_buffer(model: Any, size: int) -> None:
+    """Give ``model`` a replay buffer of ``size`` rows holding what its buffer holds.
+
+    A buffer that never wrapped (no more transitions stored than rows) holds its
+    transitions in order at rows ``0..n-1``; copied into a larger buffer they sample
+    exactly as they would have in a buffer of that size from the start, so raising a
+    run's cap on a resume changes nothing before the old cap. Shrinking, or growing a
+    buffer that already overwrote its oldest rows, is refused.
+    """
+    buf = model.replay_buffer
+    if buf.buffer_size == size:
+        return
+    n = buf.buffer_size if buf.full else buf.pos
+    if size < n or (buf.full and model.num_timesteps > buf.buffer_size):
+        raise UserError(
+            f"cannot resize the saved replay buffer ({buf.buffer_size} rows, {n} stored, "
+            f"{model.num_timesteps} steps trained) to {size} rows; use another --out-dir."
+        )
+    for name in _BUFFER_ARRAYS:
+        old = getattr(buf, name, None)
+        if old is None:  # next_observations with optimize_memory_usage
+            continue
+        new = np.zeros((size, *old.shape[1:]), dtype=old.dtype)
+        new[:n] = old[:n]
+        setattr(buf, name, new)
+    buf.buffer_size, buf.pos, buf.full = size, n % size, n == size
+    model.buffer_size = size
+
+
+def train_to_returns(
+    run: SacRun, state: dict[str, Any], progress: bool, stop_after_steps: int | None
+) -> Trained:
+    """Train until every level's target return is reached, at most ``run.max_steps``.
+
+    Checkpoints every ``checkpoint_every`` steps; a level's snapshot is taken at the
+    episode end where the recent mean return (:data:`RECENT_EPISODES` episodes, the
+    one ``train_log.csv`` logs) first reaches its target, and ``state["reached"]``
+    records its step. Two targets reached at once share a snapshot.
+    ``stop_after_steps`` stops, as a kill would, after the first checkpoint at or past it.
+
+    Raises:
+        TargetNotReached: ``max_steps`` trained and a target still unmet; the
+            checkpoint is kept, so a rerun with a larger cap continues from it.
+    """
+    assert run.target_returns is not None
+    model, resumed_from, csv_log, bar = _start(run, state, progress)
+    levels = zip(run.levels, run.target_returns, strict=True)
+    pending = [(lv, r) for lv, r in levels if lv not in state["reached"]]
+
+    def met() -> bool:  # NaN (no episode yet) meets nothing
+        return bool(pending) and csv_log.mean >= pending[0][1]
+
+    callback = make_progress_callback(bar, csv_log, stop_when=lambda _: met())
+    stopped = False
+    while pending and model.num_timesteps < run.max_budget and not stopped:
+        t = model.num_timesteps
+        if not met():
+            end = min(run.max_budget, (t // run.checkpoint_every + 1) * run.checkpoint_every)
+            model.learn(end - t, reset_num_timesteps=False, callback=callback, log_interval=None)
+        snapshot_at = None
+        while met():
+            snapshot_at = _mark_reached(run, state, pending.pop(0), model.num_timesteps, csv_log)
+        save_checkpoint(model, run, state, snapshot_at)
+        t = model.num_timesteps
+        log(f"{run.base_id}: checkpoint at {t} steps, recent mean return {csv_log.mean:.1f}")
+        stopped = bool(pending) and stop_after_steps is not None and stop_after_steps <= t
+    if bar is not None:
+        bar.close()
+    if pending and not stopped:
+        lv, target = pending[0]
+        raise TargetNotReached(
+            f"{run.base_id}: level {lv!r} did not reach its target return {target:g} in "
+            f"{run.max_budget} steps (recent mean {csv_log.mean:.1f}); the checkpoint in "
+            f"{run.work} is kept: rerun with a larger --steps to continue from it."
+        )
+    return Trained(resumed_from, model.num_timesteps, stopped)
+
+
+def _mark_reached(
+    run: SacRun, state: dict[str, Any], level: tuple[str, float], t: int, csv_log: CsvLog
+) -> int:
+    """Record in ``state`` that ``level`` reached its target at step ``t``; returns ``t``."""
+    lv, target = level
+    state["reached"][lv] = {"target": target, "timesteps": t, "recent_mean": csv_log.mean}
+    log(f"{run.base_id}: level {lv} reached its target return {target:g} at {t} steps")
+    return t

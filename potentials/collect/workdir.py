@@ -1,7 +1,8 @@
 """The SAC work dir ``<out-dir>/<task>/``: its settings, ``state.json`` and checkpoints.
 
 ``state.json`` says which files are current: ``latest`` (model and replay buffer of
-the newest checkpoint), ``snapshots`` (one model per level budget) and ``timesteps``.
+the newest checkpoint), ``snapshots`` (one model per level budget), ``timesteps``,
+and, for a run to target returns, ``reached`` (each level's step and recent return).
 Checkpoints are written under fresh names, then ``state.json``, then the old files
 are deleted, so a kill at any point leaves a valid pair to resume from.
 """
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,17 @@ from confounded_envs.resume import changed_settings, refuse_mixed_resume
 from potentials.atomic import atomic_json
 from potentials.diskfull import disk_full_is_user_error
 
-__all__ = ["SacRun", "default_out_dir", "load_state", "save_checkpoint"]
+__all__ = [
+    "RECENT_EPISODES",
+    "SacRun",
+    "default_out_dir",
+    "load_state",
+    "resolved_budgets",
+    "save_checkpoint",
+]
+
+# Episodes in the recent mean return that a level's target is judged on (and logged).
+RECENT_EPISODES = 10
 
 
 def default_out_dir() -> Path:
@@ -34,7 +45,15 @@ def default_out_dir() -> Path:
 
 @dataclass(frozen=True)
 class SacRun:
-    """The validated settings of one SAC collection."""
+    """The validated settings of one SAC collection.
+
+    Each level is a snapshot of one SAC run, taken either at a fixed step count
+    (``budgets``) or, with ``target_returns``, at the first episode end where the
+    mean return of the last :data:`RECENT_EPISODES` training episodes reaches the
+    level's target (D4RL's way of defining a level by its performance). A run to
+    targets trains at most ``max_steps``; its ``budgets`` are empty until
+    :func:`resolved_budgets` reads them from the work dir.
+    """
 
     base_id: str
     levels: list[str]
@@ -47,26 +66,50 @@ class SacRun:
     ref_episodes: int
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     sac_kwargs: dict[str, Any] = field(default_factory=dict)
+    target_returns: list[float] | None = None
+    max_steps: int | None = None
+    dataset_version: int | None = None
+    """the datasets' ``-v<N>``; None: the task's current one (registry.yaml)"""
 
     @property
     def max_budget(self) -> int:
+        """The most steps this run trains: its last budget, or its cap to targets."""
+        if self.target_returns is not None:
+            assert self.max_steps is not None  # _validate sets both
+            return self.max_steps
         return self.budgets[-1]
 
     @property
     def config(self) -> dict[str, Any]:
-        """What must match for a work dir to be resumed (the budgets may change)."""
+        """What must match for a work dir to be resumed.
+
+        The budgets (or the cap) may change, and with them the replay buffer's size:
+        a resumed buffer that never wrapped is grown to the new size
+        (:func:`potentials.collect.train.grow_buffer`), which is the run it would
+        have been with that size from the start.
+        """
         return {
             "task": self.base_id,
             "seed": self.seed,
-            "sac_kwargs": self.sac_kwargs,
+            "sac_kwargs": _identity(self.sac_kwargs),
             "env_kwargs": self.env_kwargs,
+            "target_returns": self.target_returns,
         }
 
     @property
-    def targets(self) -> list[int]:
+    def checkpoint_steps(self) -> list[int]:
         """Step counts to train to: every checkpoint and every budget, in order."""
         every = range(self.checkpoint_every, self.max_budget, self.checkpoint_every)
-        return sorted(set(self.budgets) | set(every))
+        return sorted(set(self.budgets) | set(every) | {self.max_budget})
+
+
+# A work dir made before a setting existed reads it as this (see changed_settings).
+_CONFIG_DEFAULTS: dict[str, Any] = {"target_returns": None}
+
+
+def _identity(sac_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The SAC settings a resume must match: all but the buffer size (see ``config``)."""
+    return {k: v for k, v in sac_kwargs.items() if k != "buffer_size"}
 
 
 def load_state(run: SacRun) -> dict[str, Any]:
@@ -74,9 +117,11 @@ def load_state(run: SacRun) -> dict[str, Any]:
     p = run.work / "state.json"
     state = json.loads(p.read_text()) if p.is_file() else None
     if state is not None:
-        changed = changed_settings(state["config"], run.config)
+        saved = {**state["config"], "sac_kwargs": _identity(state["config"]["sac_kwargs"])}
+        changed = changed_settings(saved, run.config, defaults=_CONFIG_DEFAULTS)
         refuse_mixed_resume(run.work, changed, "collection", fix="another --out-dir")
     state = state or {"config": run.config, "timesteps": 0, "snapshots": {}, "latest": None}
+    state.setdefault("reached", {})
     for b in run.budgets:
         if b < state["timesteps"] and str(b) not in state["snapshots"]:
             raise UserError(
@@ -108,3 +153,10 @@ def save_checkpoint(
     if old and old["model"] != m_name:
         for f in (old["model"], old["buffer"]):
             (work / f).unlink(missing_ok=True)
+
+
+def resolved_budgets(run: SacRun, state: dict[str, Any]) -> SacRun:
+    """``run`` with each level's budget: as given, or the step its target was reached at."""
+    if run.target_returns is None:
+        return run
+    return replace(run, budgets=[state["reached"][lv]["timesteps"] for lv in run.levels])

@@ -48,13 +48,18 @@ def write_levels(
     algorithm: Callable[[str], str],
     description: Callable[[str], str],
     overwrite: bool,
+    version: int | None = None,
 ) -> list[str]:
-    """Write one dataset per level; ``ref_max_score`` is the best level's mean return."""
+    """Write one dataset per level; ``ref_max_score`` is the best level's mean return.
+
+    ``version``: the IDs' ``-v<N>`` (default: the task's current one, see
+    :func:`potentials.minari_io.dataset_id`).
+    """
     means = {lv: float(returns(eps).mean()) for lv, eps in recorded.items()}
     best = max(means, key=means.__getitem__)
     written = []
     for lv, eps in recorded.items():
-        ds_id = dataset_id(base_id, lv)
+        ds_id = dataset_id(base_id, lv, version)
         written.append(ds_id)
         if is_local(ds_id) and not overwrite:
             log(f"{ds_id} already exists, kept (--overwrite replaces it)")

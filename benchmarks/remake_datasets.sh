@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Issue 21, item 4: remake the 12 SAC level datasets (v1) by registry.yaml's recipes:
+# each task's behaviour SAC trains until the mean of its last 10 training returns reaches
+# each level's target (datasets: in registry.yaml), recording each level at that point.
+# Resumable: rerun the same command; a finished task's datasets are kept, a killed one
+# continues from its last checkpoint (~/.cache/confounded-envs/collect/<task>/).
+#   bash benchmarks/remake_datasets.sh          # both lanes, one core each
+#   bash benchmarks/remake_datasets.sh a        # lane a only: Hopper, then HalfCheetah
+#   bash benchmarks/remake_datasets.sh b        # lane b only: Walker2d, then Ant
+# Then, once all four are done, the table and the committed samples:
+#   bash benchmarks/remake_datasets.sh finish
+# Logs: $LOGS/<task>.log (default ~/.cache/confounded-envs/remake).
+set -euo pipefail
+LOGS=${REMAKE_LOGS:-$HOME/.cache/confounded-envs/remake}
+mkdir -p "$LOGS"
+# Hopper and Walker2d first: the item 5 refits start with their causal potentials.
+lane() { for t in "$@"; do
+  echo "=== $t $(date -u +%FT%TZ)" >> "$LOGS/$t.log"
+  python -m potentials.collect --task "$t" --threads 1 --no-progress >> "$LOGS/$t.log" 2>&1
+done; }
+case ${1:-both} in
+  a) lane Hopper-v5 HalfCheetah-v5 ;;
+  b) lane Walker2d-v5 Ant-v5 ;;
+  both) lane Hopper-v5 HalfCheetah-v5 & lane Walker2d-v5 Ant-v5 & wait ;;
+  finish)
+    python -m potentials.collect --report --doc docs/datasets.md
+    for t in Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5; do
+      python scripts/make_test_sample.py --task "$t"
+    done ;;
+  *) echo "give a, b, both or finish" >&2; exit 2 ;;
+esac
