@@ -21,7 +21,8 @@ done; }
 case ${1:-both} in
   a) lane Hopper-v5 HalfCheetah-v5 ;;
   b) lane Walker2d-v5 Ant-v5 ;;
-  both) lane Hopper-v5 HalfCheetah-v5 & lane Walker2d-v5 Ant-v5 & wait ;;
+  both) lane Hopper-v5 HalfCheetah-v5 & a=$!; lane Walker2d-v5 Ant-v5 & b=$!
+        wait $a; wait $b ;;  # each wait fails the script if its lane failed
   finish)
     python -m potentials.collect --report --doc docs/datasets.md
     for t in Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5; do

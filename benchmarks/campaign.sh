@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The whole CPU campaign in its order, resumable: each session starts it again with
+#   nohup bash benchmarks/campaign.sh >> ~/.cache/confounded-envs/campaign.log 2>&1 &
+# and it goes on where the last one was killed. Each phase is itself resumable; a phase
+# that finished leaves $DONE/<phase> and is skipped. Two processes at a time, one a core.
+# Steps that edit the repository (copying logs, the datasets doc and samples, the
+# registry's reference scores, docs/results.md) are left to the session, which commits.
+#   1. evidence, stage 1 (issue 20), then its verdict; stage 2 only on "continue"
+#   2. the datasets' v1 remake (issue 21 item 4), two lanes
+#   3. the refits (issue 21 item 5): paper-rule and box causal side by side, then CQL
+#   4. lane a: SAC references Walker2d, Ant (issue 22 item 4);
+#      lane b: SAC reference HalfCheetah, then recurrent SAC (issue 23 item 5)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CACHE=$HOME/.cache/confounded-envs
+DONE=$CACHE/campaign
+mkdir -p "$DONE"
+exec 9> "$DONE/lock"
+if ! flock -n 9; then echo "[campaign] another campaign is running" >&2; exit 1; fi
+# A run started by hand (not under this lock) would be run twice at once: refuse.
+if pgrep -f "confounded_envs.benchmark run|potentials.collect|pretrain_potentials" > /dev/null; then
+  echo "[campaign] a benchmark, collect or fit is already running (pgrep -af python)" >&2
+  exit 1
+fi
+phase() {  # phase NAME COMMAND...: run unless done; mark done on success
+  local name=$1; shift
+  if [ -e "$DONE/$name" ]; then echo "[campaign] $name: done before"; return; fi
+  echo "[campaign] $name: start $(date -u +%FT%TZ)"
+  "$@"
+  date -u +%FT%TZ > "$DONE/$name"
+  echo "[campaign] $name: done $(date -u +%FT%TZ)"
+}
+verdict() {
+  python -m confounded_envs.benchmark summarize "$CACHE/hopper_mask2" \
+    --plan docs/results/plan_hopper_mask2.yaml > "$CACHE/hopper_mask2/verdict_stage1.md"
+}
+stage2() {
+  if grep -q "continue to stage 2" "$CACHE/hopper_mask2/verdict_stage1.md"; then
+    bash benchmarks/hopper_mask2.sh 2 >> "$CACHE/hopper_mask2/stage2.log" 2>&1
+  else
+    echo "[campaign] stage 1's verdict is not 'continue': no stage 2"
+  fi
+}
+refits() {
+  bash benchmarks/refits.sh causal >> "$CACHE/refits_causal.log" 2>&1 & local a=$!
+  bash benchmarks/refits.sh box >> "$CACHE/refits_box.log" 2>&1 & local b=$!
+  wait $a; wait $b   # each fails the phase if its job failed
+  bash benchmarks/refits.sh cql >> "$CACHE/refits_cql.log" 2>&1
+}
+lanes() {
+  bash benchmarks/reference_runs.sh Walker2d-v5 Ant-v5 >> "$CACHE/refs_a.log" 2>&1 & local a=$!
+  (set -e; bash benchmarks/reference_runs.sh HalfCheetah-v5 >> "$CACHE/refs_b.log" 2>&1
+   WORKERS=1 bash benchmarks/recurrent_hopper_mask2.sh >> "$CACHE/recurrent.log" 2>&1) & local b=$!
+  wait $a; wait $b
+}
+phase evidence_stage1 bash -c "bash benchmarks/hopper_mask2.sh 1 >> '$CACHE/hopper_mask2/stage1.log' 2>&1"
+phase evidence_verdict verdict
+phase evidence_stage2 stage2
+phase remake_datasets bash benchmarks/remake_datasets.sh both
+phase refits refits
+phase refs_and_recurrent lanes
+echo "[campaign] all phases done $(date -u +%FT%TZ)"
