@@ -14,7 +14,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 CACHE=$HOME/.cache/confounded-envs
 DONE=$CACHE/campaign
-mkdir -p "$DONE"
+mkdir -p "$DONE" "$CACHE/hopper_mask2"
 exec 9> "$DONE/lock"
 if ! flock -n 9; then echo "[campaign] another campaign is running" >&2; exit 1; fi
 # A run started by hand (not under this lock) would be run twice at once: refuse.
@@ -35,23 +35,31 @@ verdict() {
     --plan docs/results/plan_hopper_mask2.yaml > "$CACHE/hopper_mask2/verdict_stage1.md"
 }
 stage2() {
-  if grep -q "continue to stage 2" "$CACHE/hopper_mask2/verdict_stage1.md"; then
+  local v=$CACHE/hopper_mask2/verdict_stage1.md
+  [ -s "$v" ] || { echo "[campaign] no verdict in $v: rerun the verdict phase" >&2; return 1; }
+  if grep -q '^\*\*Verdict of the plan: continue to stage 2\.\*\*' "$v"; then
     bash benchmarks/hopper_mask2.sh 2 >> "$CACHE/hopper_mask2/stage2.log" 2>&1
   else
     echo "[campaign] stage 1's verdict is not 'continue': no stage 2"
   fi
 }
+both() {  # both COMMAND-A COMMAND-B: run them at once; fail if either fails, after both end
+  bash -c "$1" & local a=$!
+  bash -c "$2" & local b=$!
+  local rc=0
+  wait $a || rc=$?
+  wait $b || rc=$?
+  return $rc
+}
 refits() {
-  bash benchmarks/refits.sh causal >> "$CACHE/refits_causal.log" 2>&1 & local a=$!
-  bash benchmarks/refits.sh box >> "$CACHE/refits_box.log" 2>&1 & local b=$!
-  wait $a; wait $b   # each fails the phase if its job failed
+  both "bash benchmarks/refits.sh causal >> '$CACHE/refits_causal.log' 2>&1" \
+       "bash benchmarks/refits.sh box >> '$CACHE/refits_box.log' 2>&1"
   bash benchmarks/refits.sh cql >> "$CACHE/refits_cql.log" 2>&1
 }
 lanes() {
-  bash benchmarks/reference_runs.sh Walker2d-v5 Ant-v5 >> "$CACHE/refs_a.log" 2>&1 & local a=$!
-  (set -e; bash benchmarks/reference_runs.sh HalfCheetah-v5 >> "$CACHE/refs_b.log" 2>&1
-   WORKERS=1 bash benchmarks/recurrent_hopper_mask2.sh >> "$CACHE/recurrent.log" 2>&1) & local b=$!
-  wait $a; wait $b
+  both "bash benchmarks/reference_runs.sh Walker2d-v5 Ant-v5 >> '$CACHE/refs_a.log' 2>&1" \
+       "bash benchmarks/reference_runs.sh HalfCheetah-v5 >> '$CACHE/refs_b.log' 2>&1 &&
+        WORKERS=1 bash benchmarks/recurrent_hopper_mask2.sh >> '$CACHE/recurrent.log' 2>&1"
 }
 phase evidence_stage1 bash -c "bash benchmarks/hopper_mask2.sh 1 >> '$CACHE/hopper_mask2/stage1.log' 2>&1"
 phase evidence_verdict verdict

@@ -9,20 +9,25 @@
 #   bash benchmarks/remake_datasets.sh b        # lane b only: Walker2d, then Ant
 # Then, once all four are done, the table and the committed samples:
 #   bash benchmarks/remake_datasets.sh finish
-# Logs: $LOGS/<task>.log (default ~/.cache/confounded-envs/remake).
+# Logs: $LOGS/<task>.log (default ~/.cache/confounded-envs/remake). A task that stops at
+# its step cap ("did not reach its target") continues with a larger cap, e.g.
+#   STEPS_Ant=800000 bash benchmarks/remake_datasets.sh b
 set -euo pipefail
 LOGS=${REMAKE_LOGS:-$HOME/.cache/confounded-envs/remake}
 mkdir -p "$LOGS"
 # Hopper and Walker2d first: the item 5 refits start with their causal potentials.
 lane() { for t in "$@"; do
-  echo "=== $t $(date -u +%FT%TZ)" >> "$LOGS/$t.log"
-  python -m potentials.collect --task "$t" --threads 1 --no-progress >> "$LOGS/$t.log" 2>&1
+  local cap="STEPS_${t%%-*}" extra=()
+  [ -n "${!cap:-}" ] && extra=(--steps "${!cap}")
+  echo "=== $t $(date -u +%FT%TZ) ${extra[*]}" >> "$LOGS/$t.log"
+  python -m potentials.collect --task "$t" --threads 1 --no-progress "${extra[@]}" \
+    >> "$LOGS/$t.log" 2>&1
 done; }
 case ${1:-both} in
   a) lane Hopper-v5 HalfCheetah-v5 ;;
   b) lane Walker2d-v5 Ant-v5 ;;
   both) lane Hopper-v5 HalfCheetah-v5 & a=$!; lane Walker2d-v5 Ant-v5 & b=$!
-        wait $a; wait $b ;;  # each wait fails the script if its lane failed
+        rc=0; wait $a || rc=$?; wait $b || rc=$?; exit $rc ;;  # both end; either fails it
   finish)
     python -m potentials.collect --report --doc docs/datasets.md
     for t in Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5; do

@@ -1,13 +1,18 @@
-"""The causal target's value-net evaluation, whole against in row chunks, interleaved.
+"""The causal target's value-net evaluation: whole or in row chunks, plain or transposed
+output layer, interleaved.
 
     python benchmarks/target_eval_chunks.py [--rounds 5] [--reps 10]
 
 Phase 2 of the causal fit evaluates the twin target nets (4 x 128, Hopper-mask2's 10
 state dims) on (1 + K) x batch = 26 x 1028 rows every step, without grad.
 ``potentials.nets.EVAL_CHUNK`` makes a no-grad ``HeadsMLP`` call take the rows in pieces
-(with in-place ReLUs); this times each chunk size against the whole batch (0), in a
-shuffled order each round, CPU time of one thread, and prints the median time and the
-median of the per-round ratios to the whole batch.
+(with in-place ReLUs), and ``potentials.nets.TRANSPOSED_OUTPUT`` computes the scalar
+output layer as ``(w^T h^T)``; this times each chunk size (with the transposed output)
+and the whole batch and the default chunk with the plain output, against the default
+chunk with the plain output (the code before the transposed layer), in a shuffled order
+each round, CPU time of one thread, and prints the median time and the median of the
+per-round ratios to that. (The whole batch's time varies between runs here, 100-210 ms:
+its 27 MB activations are allocated afresh every call.)
 """
 
 from __future__ import annotations
@@ -23,10 +28,12 @@ import torch
 from potentials import nets
 
 CHUNKS = (0, 512, 1024, 2048, 4096)
+BASE = (1024, False)  # the code before the transposed output layer
+VARIANTS = ((0, False), BASE, *((c, True) for c in CHUNKS))
 
 
-def _time(x: torch.Tensor, net: nets.HeadsMLP, chunk: int, reps: int) -> float:
-    nets.EVAL_CHUNK = chunk
+def _time(x: torch.Tensor, net: nets.HeadsMLP, variant: tuple[int, bool], reps: int) -> float:
+    nets.EVAL_CHUNK, nets.TRANSPOSED_OUTPUT = variant
     with torch.no_grad():
         net(x)
         t = time.process_time()
@@ -43,19 +50,26 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     torch.manual_seed(0)
     net, x = nets.HeadsMLP(10, 2, 128, 4), torch.randn(26 * 1028, 10)
-    times: dict[int, list[float]] = {c: [] for c in CHUNKS}
+    defaults = nets.EVAL_CHUNK, nets.TRANSPOSED_OUTPUT
+    times: dict[tuple[int, bool], list[float]] = {v: [] for v in VARIANTS}
     rng = random.Random(0)
     for _ in range(args.rounds):
-        order = list(CHUNKS)
+        order = list(VARIANTS)
         rng.shuffle(order)
-        for c in order:
-            times[c].append(_time(x, net, c, args.reps))
-    print(f"| EVAL_CHUNK | ms a call | speed-up, median of {args.rounds} rounds [range] |")
-    print("|---:|---:|---:|")
-    for c in CHUNKS:
-        ratios = [w / t for w, t in zip(times[0], times[c], strict=True)]
-        ms, ratio = statistics.median(times[c]) * 1e3, statistics.median(ratios)
-        print(f"| {c or 'whole'} | {ms:.1f} | {ratio:.2f} [{min(ratios):.2f}, {max(ratios):.2f}] |")
+        for v in order:
+            times[v].append(_time(x, net, v, args.reps))
+    nets.EVAL_CHUNK, nets.TRANSPOSED_OUTPUT = defaults
+    head = f"speed-up, median of {args.rounds} rounds [range]"
+    print(f"| EVAL_CHUNK | output layer | ms a call | {head} |")
+    print("|---:|---|---:|---:|")
+    for v in VARIANTS:
+        ratios = [w / t for w, t in zip(times[BASE], times[v], strict=True)]
+        ms, ratio = statistics.median(times[v]) * 1e3, statistics.median(ratios)
+        layout = "transposed" if v[1] else "plain"
+        print(
+            f"| {v[0] or 'whole'} | {layout} | {ms:.1f} | "
+            f"{ratio:.2f} [{min(ratios):.2f}, {max(ratios):.2f}] |"
+        )
     return 0
 
 

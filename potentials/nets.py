@@ -47,6 +47,9 @@ def export_sequential(net: nn.Sequential, prefix: str) -> dict[str, np.ndarray]:
 EVAL_CHUNK = 1024
 """rows a no-grad :class:`HeadsMLP` call evaluates at a time (0: all at once)"""
 
+TRANSPOSED_OUTPUT = True
+"""a no-grad :class:`HeadsMLP` call computes its scalar output layer transposed"""
+
 
 class HeadsMLP(nn.Module):
     """K ReLU MLPs with scalar outputs, evaluated together: ``(B, D) -> (K, B)``.
@@ -98,10 +101,16 @@ class HeadsMLP(nn.Module):
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             if dtype is not None:
                 w, b = w.to(dtype), b.to(dtype)
-            h = torch.baddbmm(b, h, w)
-            if i < n - 1:
-                h = h.relu_() if inplace else torch.relu(h)
-        return h.squeeze(-1).float() if dtype is not None else h.squeeze(-1)
+            if i == n - 1 and TRANSPOSED_OUTPUT and not torch.is_grad_enabled():
+                # Why transposed: (K, B, H) @ (K, H, 1) is a GEMM with N = 1, which runs at a
+                # few GFLOP/s; (K, 1, H) @ (K, H, B) is the same sums with N = B (a target
+                # call 1.07x faster, docs/performance.md). Not with grad: there the
+                # backward of the transposed form lost more than the forward gained.
+                h = torch.baddbmm(b, w.transpose(1, 2), h.transpose(1, 2)).squeeze(1)
+            else:
+                h = torch.baddbmm(b, h, w)
+                h = h.squeeze(-1) if i == n - 1 else h.relu_() if inplace else torch.relu(h)
+        return h.float() if dtype is not None else h
 
     def export(self, names: list[str]) -> dict[str, np.ndarray]:
         out = {}

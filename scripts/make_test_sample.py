@@ -31,10 +31,13 @@ def main() -> None:
     p.add_argument("--task", default="Hopper-v5")
     p.add_argument("--n", type=int, default=5000)
     p.add_argument("--gamma", type=float, default=0.99)
+    p.add_argument(
+        "--dataset-version", type=int, help="the datasets' version (default: the current one)"
+    )
     args = p.parse_args()
     task = package_registry().tasks[args.task]
     env_id = confounded_envs.register_confounded(args.task, mask=[0])
-    ids = [dataset_id(args.task, lv) for lv in ("simple", "medium", "expert")]
+    ids = [dataset_id(args.task, lv, args.dataset_version) for lv in ("simple", "medium", "expert")]
     tr = load_transitions(ids, env_id)
     full = np.empty((len(tr), task.obs_dim), dtype=np.float32)
     full[:, list(tr.mask)] = tr.hidden_obs

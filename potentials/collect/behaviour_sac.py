@@ -15,12 +15,19 @@ from potentials.collect.levels import (
     check_collectable,
     check_target_returns,
     default_budgets,
+    recipe_version,
 )
 from potentials.collect.progress import log
 from potentials.collect.record import returns
 from potentials.collect.snapshots import record_levels, write_sac_levels
 from potentials.collect.train import train_to_budgets, train_to_returns
-from potentials.collect.workdir import SacRun, default_out_dir, load_state, resolved_budgets
+from potentials.collect.workdir import (
+    SacRun,
+    default_out_dir,
+    load_state,
+    resolved_budgets,
+    work_dir,
+)
 
 __all__ = ["collect_sac"]
 
@@ -78,7 +85,9 @@ def _validate(
     else:
         budgets = list(budgets) if budgets else default_budgets(levels, steps)
         check_budgets(levels, budgets)
-    if dataset_version is not None and dataset_version < 0:
+    if dataset_version is None:
+        dataset_version = recipe_version(base_id, levels, target_returns)
+    if dataset_version < 0:
         raise UserError(f"dataset_version must be >= 0, got {dataset_version}.")
     return SacRun(
         base_id=base_id,
@@ -91,7 +100,7 @@ def _validate(
         steps_per_level=None if episodes_per_level is not None else steps_per_level,
         episodes_per_level=episodes_per_level,
         seed=seed,
-        work=Path(out_dir) / base_id,
+        work=work_dir(out_dir, base_id, dataset_version),
         checkpoint_every=checkpoint_every,
         ref_episodes=ref_episodes,
         env_kwargs={"max_episode_steps": max_episode_steps} if max_episode_steps else {},
@@ -140,9 +149,12 @@ def collect_sac(
     Each level is the SAC snapshot at its budget (``budgets``, default: fractions of
     ``steps``) or, with ``target_returns``, at the first episode end where the recent
     mean training return reaches the level's target (``steps`` then caps training).
-    ``dataset_version``: the written IDs' ``-v<N>`` (default: the task's current
-    version in registry.yaml; ``python -m potentials.collect --task T`` also follows
-    that entry's targets, see :func:`potentials.collect.cli.recipe_settings`).
+    ``dataset_version``: the written IDs' ``-v<N>`` (default: the registry recipe's
+    version when these are its levels at its targets, else 0; see
+    :func:`~potentials.collect.levels.recipe_version`). ``python -m potentials.collect
+    --task T`` follows the recipe (:func:`potentials.collect.cli.recipe_settings`).
+    The work dir is ``<out_dir>/<task>`` for version 0, ``<out_dir>/<task>-v<N>``
+    otherwise, so each version's training resumes in its own.
     Resumable: rerun with the same arguments after a kill (``out_dir`` default:
     :func:`~potentials.collect.workdir.default_out_dir`). ``stop_after_steps`` stops
     (as a kill would) after the first checkpoint at or past that many steps (tests).

@@ -79,7 +79,8 @@ def _add_sac_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--dataset-version",
         type=nonnegative_int,
-        help="write confounded/<name>/<level>-v<N> (default: the registry's current version)",
+        help="write confounded/<name>/<level>-v<N> (default: the registry recipe's version "
+        "for its levels at its targets, else 0)",
     )
     g.add_argument(
         "--out-dir",

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import gymnasium as gym
 
 from confounded_envs.errors import UserError
+from confounded_envs.registry import package_registry
 from confounded_envs.wrappers.mask_observation import box_1d
 from potentials.minari_io import ADROIT_DATASETS
 
@@ -18,6 +19,7 @@ __all__ = [
     "TINY_LEVELS",
     "check_budgets",
     "check_target_returns",
+    "recipe_version",
     "check_collectable",
     "default_budgets",
 ]
@@ -101,3 +103,16 @@ def check_target_returns(levels: Sequence[str], targets: Sequence[float]) -> Non
         raise UserError(
             f"target returns must be finite and increasing with the levels: {list(targets)}."
         )
+
+
+def recipe_version(
+    base_id: str, levels: Sequence[str], target_returns: Sequence[float] | None
+) -> int:
+    """The dataset version these levels are: the registry recipe's if they are its levels
+    at its targets, else 0 (fixed budgets, or targets of one's own)."""
+    task = package_registry().task(base_id)
+    recipe = task.datasets if task else None
+    if recipe is None or target_returns is None or not set(levels) <= set(recipe.target_returns):
+        return 0
+    same = [recipe.target_returns[lv] for lv in levels] == [float(t) for t in target_returns]
+    return recipe.version if same else 0

@@ -72,11 +72,14 @@ def make_bar(enabled: bool, done: int, total: int, desc: str) -> Any:
 
 
 def make_progress_callback(
-    bar: Any, log: CsvLog, stop_when: Callable[[float], bool] | None = None
+    bar: Any, log: CsvLog, at_episode_end: Callable[[Any], bool] | None = None
 ) -> Any:
     """An SB3 callback that feeds ``bar`` and ``log`` at the end of each episode.
 
-    ``stop_when(recent_mean)`` true at an episode end stops ``learn`` there.
+    ``at_episode_end(model)``, called after the log has the episode, returning False
+    stops ``learn`` there. Why it should return False only when training is over: SB3
+    returns from that step before storing its transition, and the next ``learn`` would
+    start from the stale last observation.
     """
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -92,7 +95,8 @@ def make_progress_callback(
                     )
                     if bar is not None:
                         bar.set_postfix(ret=f"{mean:.0f}", refresh=False)
-                    go_on = go_on and not (stop_when is not None and stop_when(mean))
+                    if at_episode_end is not None:
+                        go_on = at_episode_end(self.model) and go_on
             if bar is not None:
                 bar.update(self.num_timesteps - bar.n)
             return go_on

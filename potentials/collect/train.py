@@ -10,8 +10,9 @@ import gymnasium as gym
 import numpy as np
 
 from confounded_envs.errors import UserError
+from potentials.atomic import atomic_json
 from potentials.collect.progress import CsvLog, log, make_bar, make_progress_callback
-from potentials.collect.workdir import RECENT_EPISODES, SacRun, save_checkpoint
+from potentials.collect.workdir import RECENT_EPISODES, SacRun, save_checkpoint, save_snapshot
 
 __all__ = ["TargetNotReached", "Trained", "grow_buffer", "train_to_budgets", "train_to_returns"]
 
@@ -104,12 +105,15 @@ def grow_buffer(model: Any, size: int) -> None:
     A buffer that never wrapped (no more transitions stored than rows) holds its
     transitions in order at rows ``0..n-1``; copied into a larger buffer they sample
     exactly as they would have in a buffer of that size from the start, so raising a
-    run's cap on a resume changes nothing before the old cap. Shrinking, or growing a
-    buffer that already overwrote its oldest rows, is refused.
+    run's cap on a resume changes nothing before the old cap. Fewer rows than stored, a
+    buffer that already overwrote its oldest rows, and SB3's ``optimize_memory_usage``
+    layout (the next observations live in the following rows) are refused.
     """
     buf = model.replay_buffer
     if buf.buffer_size == size:
         return
+    if getattr(buf, "optimize_memory_usage", False):
+        raise UserError("cannot resize a replay buffer with optimize_memory_usage=True.")
     n = buf.buffer_size if buf.full else buf.pos
     if size < n or (buf.full and model.num_timesteps > buf.buffer_size):
         raise UserError(
@@ -118,7 +122,7 @@ def grow_buffer(model: Any, size: int) -> None:
         )
     for name in _BUFFER_ARRAYS:
         old = getattr(buf, name, None)
-        if old is None:  # next_observations with optimize_memory_usage
+        if old is None:  # a field this SB3 version does not have
             continue
         new = np.zeros((size, *old.shape[1:]), dtype=old.dtype)
         new[:n] = old[:n]
@@ -132,11 +136,12 @@ def train_to_returns(
 ) -> Trained:
     """Train until every level's target return is reached, at most ``run.max_steps``.
 
-    Checkpoints every ``checkpoint_every`` steps; a level's snapshot is taken at the
-    episode end where the recent mean return (:data:`RECENT_EPISODES` episodes, the
-    one ``train_log.csv`` logs) first reaches its target, and ``state["reached"]``
-    records its step. Two targets reached at once share a snapshot.
-    ``stop_after_steps`` stops, as a kill would, after the first checkpoint at or past it.
+    Checkpoints every ``checkpoint_every`` steps. A level's snapshot is saved, and
+    ``state["reached"]`` records its step, at the episode end where the recent mean
+    return (of up to :data:`RECENT_EPISODES` episodes, as ``train_log.csv`` logs it)
+    first reaches its target; training goes on undisturbed, and stops at the last
+    level's. Two targets reached at once share a snapshot. ``stop_after_steps`` stops,
+    as a kill would, after the first checkpoint at or past it.
 
     Raises:
         TargetNotReached: ``max_steps`` trained and a target still unmet; the
@@ -147,20 +152,18 @@ def train_to_returns(
     levels = zip(run.levels, run.target_returns, strict=True)
     pending = [(lv, r) for lv, r in levels if lv not in state["reached"]]
 
-    def met() -> bool:  # NaN (no episode yet) meets nothing
-        return bool(pending) and csv_log.mean >= pending[0][1]
+    def at_episode_end(m: Any) -> bool:  # snapshot what is met; go on while any is not
+        while pending and csv_log.mean >= pending[0][1]:  # NaN (no episode) meets nothing
+            _snapshot_level(m, run, state, pending.pop(0), csv_log.mean)
+        return bool(pending)
 
-    callback = make_progress_callback(bar, csv_log, stop_when=lambda _: met())
-    stopped = False
+    callback = make_progress_callback(bar, csv_log, at_episode_end)
+    stopped = not at_episode_end(model)  # met at the checkpoint resumed from
     while pending and model.num_timesteps < run.max_budget and not stopped:
         t = model.num_timesteps
-        if not met():
-            end = min(run.max_budget, (t // run.checkpoint_every + 1) * run.checkpoint_every)
-            model.learn(end - t, reset_num_timesteps=False, callback=callback, log_interval=None)
-        snapshot_at = None
-        while met():
-            snapshot_at = _mark_reached(run, state, pending.pop(0), model.num_timesteps, csv_log)
-        save_checkpoint(model, run, state, snapshot_at)
+        end = min(run.max_budget, (t // run.checkpoint_every + 1) * run.checkpoint_every)
+        model.learn(end - t, reset_num_timesteps=False, callback=callback, log_interval=None)
+        save_checkpoint(model, run, state, None)
         t = model.num_timesteps
         log(f"{run.base_id}: checkpoint at {t} steps, recent mean return {csv_log.mean:.1f}")
         stopped = bool(pending) and stop_after_steps is not None and stop_after_steps <= t
@@ -173,14 +176,21 @@ def train_to_returns(
             f"{run.max_budget} steps (recent mean {csv_log.mean:.1f}); the checkpoint in "
             f"{run.work} is kept: rerun with a larger --steps to continue from it."
         )
-    return Trained(resumed_from, model.num_timesteps, stopped)
+    return Trained(resumed_from, model.num_timesteps, stopped and bool(pending))
 
 
-def _mark_reached(
-    run: SacRun, state: dict[str, Any], level: tuple[str, float], t: int, csv_log: CsvLog
-) -> int:
-    """Record in ``state`` that ``level`` reached its target at step ``t``; returns ``t``."""
+def _snapshot_level(
+    model: Any, run: SacRun, state: dict[str, Any], level: tuple[str, float], mean: float
+) -> None:
+    """Save the policy that just reached ``level``'s target, and say so in ``state.json``.
+
+    ``state["latest"]`` still names the last checkpoint: a kill before the next one
+    resumes from there with this level done.
+    """
     lv, target = level
-    state["reached"][lv] = {"target": target, "timesteps": t, "recent_mean": csv_log.mean}
+    t = model.num_timesteps
+    if str(t) not in state["snapshots"]:
+        save_snapshot(model, run, state, t)
+    state["reached"][lv] = {"target": target, "timesteps": t, "recent_mean": mean}
+    atomic_json(run.work / "state.json", state)
     log(f"{run.base_id}: level {lv} reached its target return {target:g} at {t} steps")
-    return t

@@ -26,11 +26,18 @@ __all__ = [
     "default_out_dir",
     "load_state",
     "resolved_budgets",
+    "work_dir",
     "save_checkpoint",
+    "save_snapshot",
 ]
 
 # Episodes in the recent mean return that a level's target is judged on (and logged).
 RECENT_EPISODES = 10
+
+
+def work_dir(out_dir: str | Path, base_id: str, dataset_version: int) -> Path:
+    """``<out_dir>/<task>`` (version 0, as before versions) or ``<out_dir>/<task>-v<N>``."""
+    return Path(out_dir) / (base_id if dataset_version == 0 else f"{base_id}-v{dataset_version}")
 
 
 def default_out_dir() -> Path:
@@ -68,8 +75,8 @@ class SacRun:
     sac_kwargs: dict[str, Any] = field(default_factory=dict)
     target_returns: list[float] | None = None
     max_steps: int | None = None
-    dataset_version: int | None = None
-    """the datasets' ``-v<N>``; None: the task's current one (registry.yaml)"""
+    dataset_version: int = 0
+    """the datasets' ``-v<N>``"""
 
     @property
     def max_budget(self) -> int:
@@ -93,7 +100,12 @@ class SacRun:
             "seed": self.seed,
             "sac_kwargs": _identity(self.sac_kwargs),
             "env_kwargs": self.env_kwargs,
-            "target_returns": self.target_returns,
+            # level -> target: renamed or reordered levels are another collection
+            "target_returns": (
+                None
+                if self.target_returns is None
+                else dict(zip(self.levels, self.target_returns, strict=True))
+            ),
         }
 
     @property
@@ -136,14 +148,19 @@ def _save_model(model: Any, path: Path, buffer: bool = False) -> None:
         (model.save_replay_buffer if buffer else model.save)(path)
 
 
+def save_snapshot(model: Any, run: SacRun, state: dict[str, Any], at: int) -> None:
+    """Save the model as the level snapshot of step ``at`` and name it in ``state``."""
+    _save_model(model, run.work / f"snapshot_{at}.zip")
+    state["snapshots"][str(at)] = f"snapshot_{at}.zip"
+
+
 def save_checkpoint(
     model: Any, run: SacRun, state: dict[str, Any], snapshot_at: int | None
 ) -> None:
     """Save the model (and the snapshot of budget ``snapshot_at``) and update ``state``."""
     t, work = model.num_timesteps, run.work
     if snapshot_at is not None:
-        _save_model(model, work / f"snapshot_{snapshot_at}.zip")
-        state["snapshots"][str(snapshot_at)] = f"snapshot_{snapshot_at}.zip"
+        save_snapshot(model, run, state, snapshot_at)
     m_name, b_name = f"latest_{t}.zip", f"replay_buffer_{t}.pkl"
     _save_model(model, work / m_name)
     _save_model(model, work / b_name, buffer=True)

@@ -85,7 +85,7 @@ def test_sac_levels_stop_and_resume(minari_tmp, tmp_path):
 
     second = collect_sac("Hopper-v5", **kw)
     assert second["resumed_from"] == 200 and second["timesteps"] == 400
-    assert second["datasets"] == ["confounded/hopper/simple-v1", "confounded/hopper/expert-v1"]
+    assert second["datasets"] == ["confounded/hopper/simple-v0", "confounded/hopper/expert-v0"]
     for ds_id, budget in zip(second["datasets"], (200, 400), strict=True):
         ds = minari.load_dataset(ds_id)
         meta = ds.storage.metadata
@@ -100,7 +100,7 @@ def test_sac_levels_stop_and_resume(minari_tmp, tmp_path):
     ts = [int(r["timesteps"]) for r in rows]
     assert ts == sorted(ts) and 0 < ts[-1] <= 400 and any(t > 200 for t in ts)
     # Stochastic recording: the same state does not always give the same action.
-    tr = load_transitions(["confounded/hopper/expert-v1"], "ConfoundedHopper-v5-mask2")
+    tr = load_transitions(["confounded/hopper/expert-v0"], "ConfoundedHopper-v5-mask2")
     assert tr.actions.std(axis=0).min() > 1e-3
     # A rerun finds everything done; other settings in the same work dir are refused.
     assert collect_sac("Hopper-v5", **kw)["resumed_from"] == 400
@@ -155,7 +155,7 @@ def test_killed_run_resumes_from_checkpoint(minari_tmp, tmp_path):
     assert out.returncode == 0, out.stderr
     assert f"resuming Hopper-v5 from {killed_at} steps" in out.stdout
     assert json.loads(state.read_text())["timesteps"] == 500
-    assert minari.load_dataset("confounded/hopper/expert-v1").storage.metadata["budget"] == 500
+    assert minari.load_dataset("confounded/hopper/expert-v0").storage.metadata["budget"] == 500
 
 
 def test_adroit_is_refused_with_d4rl_pointer(minari_tmp, capsys):

@@ -25,6 +25,16 @@ KW = dict(
 )
 
 
+def _buffer(work):
+    from stable_baselines3.common.save_util import load_from_pkl  # our own file
+
+    return load_from_pkl(work / json.loads((work / "state.json").read_text())["latest"]["buffer"])
+
+
+def _stored(buf) -> int:
+    return buf.buffer_size if buf.full else buf.pos
+
+
 def _log(work):
     with (work / "train_log.csv").open() as f:
         return [(int(r["timesteps"]), float(r["mean_recent_return"])) for r in csv.DictReader(f)]
@@ -37,6 +47,11 @@ def test_unreached_target_keeps_the_checkpoint_and_a_larger_cap_resumes(minari_t
         collect_sac("Hopper-v5", steps=250, **kw)
     state = json.loads((work / "state.json").read_text())
     assert state["timesteps"] == 250 and set(state["reached"]) == {"simple"}
+    # Reaching a level disturbed nothing: every step's transition is stored, and every
+    # episode's end is in the buffer (a stopped learn() would have lost one of each).
+    buf = _buffer(work)
+    assert _stored(buf) == 250 == buf.buffer_size
+    assert int(buf.dones[:250].sum()) == len(_log(work))
     # The snapshot is at the first episode end whose recent mean met the target.
     simple = state["reached"]["simple"]
     first = next(t for t, m in _log(work) if m >= 0.0)
@@ -49,6 +64,7 @@ def test_unreached_target_keeps_the_checkpoint_and_a_larger_cap_resumes(minari_t
         collect_sac("Hopper-v5", steps=400, **kw)
     again = json.loads((work / "state.json").read_text())
     assert again["timesteps"] == 400 and again["reached"] == state["reached"]
+    assert _stored(_buffer(work)) == 400 == _buffer(work).buffer_size
     ts = [t for t, _ in _log(work)]
     assert ts == sorted(ts) and ts[-1] > 250
     with pytest.raises(UserError, match="target_returns"):
@@ -60,9 +76,12 @@ def test_targets_met_at_once_share_a_snapshot_and_are_recorded(minari_tmp, tmp_p
     kw = dict(KW, steps=400, target_returns=(0.0, 1.0), out_dir=tmp_path / "work")
     out = collect_sac("Hopper-v5", dataset_version=3, **kw)
     assert out["datasets"] == ["confounded/hopper/simple-v3", "confounded/hopper/expert-v3"]
-    work = tmp_path / "work" / "Hopper-v5"
+    assert out["work_dir"] == tmp_path / "work" / "Hopper-v5-v3"  # a version's own work dir
+    work = out["work_dir"]
     state = json.loads((work / "state.json").read_text())
     first = next(t for t, m in _log(work) if m >= 1.0)
+    # Training ends at the last level's episode end, that step's transition unstored.
+    assert _stored(_buffer(work)) == first - 1
     assert {v["timesteps"] for v in state["reached"].values()} == {first}
     assert out["timesteps"] == first < 400  # training stops once every level is met
     assert [out["levels"][lv]["budget"] for lv in ("simple", "expert")] == [first, first]
@@ -89,9 +108,7 @@ def test_a_budget_run_resumes_with_a_larger_last_budget(minari_tmp, tmp_path):
     (work / "state.json").write_text(json.dumps(state))
     out = collect_sac("Hopper-v5", budgets=(100, 300), overwrite=True, **kw)
     assert out["resumed_from"] == 200 and out["timesteps"] == 300
-    from stable_baselines3.common.save_util import load_from_pkl  # our own file
-
-    buf = load_from_pkl(work / json.loads((work / "state.json").read_text())["latest"]["buffer"])
+    buf = _buffer(work)
     assert buf.buffer_size == 300 and buf.full and buf.pos == 0  # grown, not wrapped
 
 
@@ -114,14 +131,16 @@ def _sac(buffer_size: int, steps: int):
 def test_grow_buffer_keeps_the_samples_and_refuses_what_it_cannot_keep():
     model = _sac(buffer_size=100, steps=60)
     old = model.replay_buffer
-    obs = old.observations[:60].copy()
+    arrays = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+    kept = {a: getattr(old, a)[:60].copy() for a in arrays}
     np.random.seed(3)
     before = old.sample(8).observations.numpy()
     grow_buffer(model, 250)
     buf = model.replay_buffer
     assert buf.buffer_size == 250 == model.buffer_size and buf.pos == 60 and not buf.full
-    np.testing.assert_array_equal(buf.observations[:60], obs)
-    assert not buf.observations[60:].any()
+    for a in arrays:
+        np.testing.assert_array_equal(getattr(buf, a)[:60], kept[a])
+        assert getattr(buf, a).shape[0] == 250 and not getattr(buf, a)[60:].any()
     np.random.seed(3)
     np.testing.assert_array_equal(buf.sample(8).observations.numpy(), before)
     with pytest.raises(UserError, match="cannot resize"):

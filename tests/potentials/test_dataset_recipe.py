@@ -36,6 +36,19 @@ def test_ids_carry_the_current_version_unless_one_is_given():
     assert dataset_id("Hopper-v5", "tiny") == "confounded/hopper/tiny-v0"  # not the recipe's
 
 
+def test_a_collection_is_the_recipes_version_only_at_the_recipes_targets():
+    from potentials.collect.levels import recipe_version
+
+    recipe = package_registry().tasks["Hopper-v5"].datasets
+    targets = [recipe.target_returns[lv] for lv in LEVELS]
+    assert recipe_version("Hopper-v5", LEVELS, targets) == recipe.version
+    assert recipe_version("Hopper-v5", LEVELS[1:], targets[1:]) == recipe.version
+    assert recipe_version("Hopper-v5", LEVELS, [t + 1 for t in targets]) == 0
+    assert recipe_version("Hopper-v5", LEVELS, None) == 0  # fixed budgets
+    assert recipe_version("Hopper-v5", ["a", "b", "c"], targets) == 0
+    assert recipe_version("Pendulum-v1", LEVELS, targets) == 0
+
+
 def test_collect_defaults_follow_the_recipe_and_given_settings_win():
     recipe = package_registry().tasks["Walker2d-v5"].datasets
     got = recipe_settings("Walker2d-v5", LEVELS, None, None, None)
