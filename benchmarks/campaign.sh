@@ -3,6 +3,7 @@
 #   nohup bash benchmarks/campaign.sh >> ~/.cache/confounded-envs/campaign.log 2>&1 &
 # and it goes on where the last one was killed. Each phase is itself resumable; a phase
 # that finished leaves $DONE/<phase> and is skipped. Two processes at a time, one a core.
+# Where it stands: python benchmarks/campaign_status.py [--runs]
 # Steps that edit the repository (copying logs, the datasets doc and samples, the
 # registry's reference scores, docs/results.md) are left to the session, which commits.
 #   1. evidence, stage 1 (issue 20), then its verdict; stage 2 only on "continue"
