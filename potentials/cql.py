@@ -31,7 +31,7 @@ from torch import nn
 
 from potentials.hyperparams import check_config
 from potentials.nets import LOG_STD_BOUNDS, HeadsMLP, TanhGaussian, export_sequential, polyak_update
-from potentials.normalisation import OfflineArrays
+from potentials.normalisation import OfflineArrays, RewardScale
 from potentials.training import FitOutput, Phase, Trainer, minibatches
 
 __all__ = ["CQLConfig", "fit_cql", "expected_q", "action_noise"]
@@ -239,11 +239,17 @@ def _mean(xs: list[torch.Tensor]) -> float:
 
 
 def fit_cql(
-    arrays: OfflineArrays, cfg: CQLConfig, run_dir: str | Path, progress: bool = True
+    arrays: OfflineArrays,
+    cfg: CQLConfig,
+    run_dir: str | Path,
+    progress: bool = True,
+    reward_scale: RewardScale | None = None,
 ) -> FitOutput:
     """CQL on normalised arrays; the potential is ``E_{x~pi(s)} min(Q1, Q2)(s, x)``.
 
     Bootstraps through truncated steps (only ``terminated`` ends the return).
+    ``reward_scale`` is accepted as every fit's is (``potentials.fit`` passes it) and
+    unused: CQL has no rule in reward units.
     """
     t = arrays.tensors()
     d, a = t["s"].shape[1], t["x"].shape[1]

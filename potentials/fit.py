@@ -19,7 +19,6 @@ import argparse
 import dataclasses
 import functools
 import importlib
-import inspect
 import json
 import sys
 from collections.abc import Callable, Sequence
@@ -181,11 +180,8 @@ def fit(
     tr = load_transitions(dataset_ids, env_id, download=download)
     arrays, norm, scale = normalise(tr)
     run_dir = checkpoint_stem(out, env_id, method_name).with_suffix(".run")
-    # a fit that measures in reward units (the causal fit's early stop) gets the scale
-    extra = (
-        {"reward_scale": scale} if "reward_scale" in inspect.signature(fit_fn).parameters else {}
-    )
-    result = fit_fn(arrays, cfg, run_dir, progress=progress, **extra)
+    # every fit takes the reward scale; the causal fit's early stop measures in it
+    result = fit_fn(arrays, cfg, run_dir, progress=progress, reward_scale=scale)
     gamma = getattr(cfg, "gamma", 0.99)
     write = functools.partial(
         write_checkpoint,

@@ -38,7 +38,7 @@ import torch
 from confounded_envs.errors import UserError
 from potentials.hyperparams import check_config
 from potentials.nets import HeadsMLP
-from potentials.normalisation import OfflineArrays
+from potentials.normalisation import OfflineArrays, RewardScale
 from potentials.training import FitOutput, Phase, Trainer
 
 __all__ = ["TREXConfig", "Episodes", "fit_trex", "sample_pairs", "standardised"]
@@ -212,9 +212,16 @@ def standardised(net: HeadsMLP, mean: float, std: float) -> HeadsMLP:
 
 
 def fit_trex(
-    arrays: OfflineArrays, cfg: TREXConfig, run_dir: str | Path, progress: bool = True
+    arrays: OfflineArrays,
+    cfg: TREXConfig,
+    run_dir: str | Path,
+    progress: bool = True,
+    reward_scale: RewardScale | None = None,
 ) -> FitOutput:
     """Fit ``r(s)`` by snippet ranking; the potential is ``r`` (standardised by default).
+
+    ``reward_scale`` is accepted as every fit's is (``potentials.fit`` passes it) and
+    unused: the ranking loss has no rule in reward units.
 
     Runs on the CPU whatever the default device: the fit is small (minutes) and every
     draw comes from the trainer's CPU generator.
