@@ -4,8 +4,9 @@
 # and it goes on where the last one was killed. Each phase is itself resumable; a phase
 # that finished leaves $DONE/<phase> and is skipped. Two processes at a time, one a core.
 # Where it stands: python benchmarks/campaign_status.py [--runs]
-# Steps that edit the repository (copying logs, the datasets doc and samples, the
-# registry's reference scores, docs/results.md) are left to the session, which commits.
+# Steps that edit the repository (copying logs, the datasets doc, the registry's
+# reference scores, docs/results.md) are left to the session, which commits; the one
+# exception is the v1 samples, which the refits need (see below).
 #   1. evidence, stage 1 (issue 20), then its verdict; stage 2 only on "continue"
 #   2. the datasets' v1 remake (issue 21 item 4), two lanes
 #   3. the refits (issue 21 item 5): paper-rule and box causal side by side, then CQL
@@ -66,6 +67,9 @@ phase evidence_stage1 bash -c "bash benchmarks/hopper_mask2.sh 1 >> '$CACHE/hopp
 phase evidence_verdict verdict
 phase evidence_stage2 stage2
 phase remake_datasets bash benchmarks/remake_datasets.sh both
+# Not a phase: it writes tests/data/*_sample_v1.npz into the work tree, which a new
+# session's checkout lacks until they are committed; seeded, so rewritten identically.
+bash benchmarks/remake_datasets.sh samples
 phase refits refits
 phase refs_and_recurrent lanes
 echo "[campaign] all phases done $(date -u +%FT%TZ)"

@@ -7,8 +7,11 @@
 #   bash benchmarks/remake_datasets.sh          # both lanes, one core each
 #   bash benchmarks/remake_datasets.sh a        # lane a only: Hopper, then HalfCheetah
 #   bash benchmarks/remake_datasets.sh b        # lane b only: Walker2d, then Ant
-# Then, once all four are done, the table and the committed samples:
-#   bash benchmarks/remake_datasets.sh finish
+# Then, once all four are done, the committed samples (tests/data/<task>_sample_v1.npz,
+# seeded, so remade identically from the same datasets; the refits' phi_mean and
+# informativeness are measured on them), and the table in docs/datasets.md too:
+#   bash benchmarks/remake_datasets.sh samples
+#   bash benchmarks/remake_datasets.sh finish      # the table, then the samples
 # Logs: $LOGS/<task>.log (default ~/.cache/confounded-envs/remake). A task that stops at
 # its step cap ("did not reach its target") continues with a larger cap, e.g.
 #   STEPS_Ant=800000 bash benchmarks/remake_datasets.sh b
@@ -28,10 +31,10 @@ case ${1:-both} in
   b) lane Walker2d-v5 Ant-v5 ;;
   both) lane Hopper-v5 HalfCheetah-v5 & a=$!; lane Walker2d-v5 Ant-v5 & b=$!
         rc=0; wait $a || rc=$?; wait $b || rc=$?; exit $rc ;;  # both end; either fails it
-  finish)
-    python -m potentials.collect --report --doc docs/datasets.md
+  samples|finish)
+    [ "$1" = finish ] && python -m potentials.collect --report --doc docs/datasets.md
     for t in Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5; do
       python scripts/make_test_sample.py --task "$t"
     done ;;
-  *) echo "give a, b, both or finish" >&2; exit 2 ;;
+  *) echo "give a, b, both, samples or finish" >&2; exit 2 ;;
 esac
