@@ -14,6 +14,9 @@
 #      lane b: SAC reference HalfCheetah, then recurrent SAC (issue 23 item 5)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The checkout's packages, even where the editable install was lost with a new work tree
+# (scripts run as `python scripts/x.py` do not see the repo root otherwise).
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 CACHE=$HOME/.cache/confounded-envs
 DONE=$CACHE/campaign
 mkdir -p "$DONE" "$CACHE/hopper_mask2"
