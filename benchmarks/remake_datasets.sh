@@ -16,6 +16,8 @@
 # its step cap ("did not reach its target") continues with a larger cap, e.g.
 #   STEPS_Ant=800000 bash benchmarks/remake_datasets.sh b
 set -euo pipefail
+cd "$(dirname "$0")/.."   # finish writes docs/datasets.md and tests/data/ of this checkout
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 LOGS=${REMAKE_LOGS:-$HOME/.cache/confounded-envs/remake}
 mkdir -p "$LOGS"
 # Hopper and Walker2d first: the item 5 refits start with their causal potentials.

@@ -1,9 +1,8 @@
 """The packaged potentials: each loads through gym.make and steps; the causal ones are upper
-bounds on a committed sample of their training data (``tests/data/<task>_sample.npz``)."""
+bounds on a committed sample of their training data (``tests/data/<task>_sample.npz``,
+``<task>_sample_v<N>.npz`` for a later data version: ``committed_sample``)."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -16,7 +15,6 @@ from confounded_envs.potential import MLPPotential
 from confounded_envs.registry import package_registry
 
 ENTRIES = sorted(package_registry().checkpoints)
-DATA = Path(__file__).parents[1] / "data"
 
 
 def test_headline_setting_has_all_three_potentials():
@@ -37,10 +35,13 @@ def test_registered_potential_loads_steps_and_is_small(env_id, method):
             env.reset()
 
 
-def _sample_for(env_id: str):
-    base = gym.spec(env_id).kwargs["base_id"]
-    path = DATA / f"{package_registry().tasks[base].name}_sample.npz"
-    return np.load(path) if path.exists() else None
+def _sample_for(env_id: str, method: str = "causal"):
+    """The committed sample of the data version the packaged checkpoint was fitted on."""
+    from potentials.evaluation_data import committed_sample
+
+    meta = load_checkpoint(package_registry().checkpoints[(env_id, method)].path).metadata
+    path = committed_sample(meta.base_id, meta.datasets)
+    return np.load(path) if path is not None else None
 
 
 CAUSAL = [e for e, m in ENTRIES if m == "causal"]
@@ -80,11 +81,13 @@ def test_adroit_has_no_checkpoint_and_says_how_to_make_one():
 @pytest.mark.parametrize("env_id", CAUSAL)
 def test_causal_phi_mean_is_the_mean_potential_on_the_committed_sample(env_id):
     """The constant of shaping="constant", as scripts/add_phi_mean.py recorded it."""
+    from potentials.evaluation_data import committed_sample, sample_label
+
     ckpt = load_checkpoint(package_registry().checkpoints[(env_id, "causal")].path)
     meta = ckpt.metadata
-    name = package_registry().tasks[meta.base_id].name
-    assert meta.phi_mean_data == f"tests/data/{name}_sample.npz"
-    obs = np.load(DATA / f"{name}_sample.npz")["obs"]
+    sample = committed_sample(meta.base_id, meta.datasets)  # its own data version's
+    assert sample is not None and meta.phi_mean_data == sample_label(sample)
+    obs = np.load(sample)["obs"]
     phi = MLPPotential(ckpt)(Mask.create(meta.mask, obs_dim=meta.base_obs_dim).split(obs)[0])
     assert meta.phi_mean == pytest.approx(float(np.mean(phi.astype(np.float64))), rel=1e-9)
     env = gym.make(env_id, shaping="constant")
