@@ -23,7 +23,7 @@ mkdir -p "$DONE" "$CACHE/hopper_mask2"
 exec 9> "$DONE/lock"
 if ! flock -n 9; then echo "[campaign] another campaign is running" >&2; exit 1; fi
 # A run started by hand (not under this lock) would be run twice at once: refuse.
-if pgrep -f "confounded_envs.benchmark run|potentials.collect|pretrain_potentials" > /dev/null; then
+if pgrep -f "confounded_envs.benchmark run|potentials.collect|potentials.fit|pretrain_potentials" > /dev/null; then
   echo "[campaign] a benchmark, collect or fit is already running (pgrep -af python)" >&2
   exit 1
 fi

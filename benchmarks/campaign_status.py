@@ -39,12 +39,22 @@ def _read(path: Path) -> dict | None:
 
 
 def run_step(run: Path) -> tuple[int, bool]:
-    """(steps a resume starts from, finished?) of one run folder."""
+    """(steps a resume starts from, finished?) of one run folder: its ``done.json``, else
+    its snapshot (``snapshot.old`` while a swap was cut short, as the runner reads it)."""
     done = _read(run / "done.json")
     if done is not None:
         return int(done["timesteps"]), True
-    snap = _read(run / "snapshot" / "state.json")
-    return (int(snap["timesteps"]) if snap else 0), False
+    for name in ("snapshot", "snapshot.old"):
+        snap = _read(run / name / "state.json")
+        if snap is not None:
+            return int(snap["timesteps"]), False
+    return 0, False
+
+
+def run_budget(run: Path, default: int) -> int:
+    """The run's own step budget (``total_steps`` in its config.json), else ``default``."""
+    cfg = _read(run / "config.json") or {}
+    return int(cfg.get("total_steps") or default)
 
 
 def _when(path: Path) -> str:
@@ -63,7 +73,7 @@ def tree_lines(root: Path, budget: int, every: bool) -> list[str]:
     for (env, arm), runs in sorted(arms.items()):
         n_done = sum(d for _, _, d, _ in runs)
         steps = [s for _, s, d, _ in runs if not d]
-        left += sum(budget - s for _, s, d, _ in runs if not d)
+        left += sum(run_budget(r, budget) - s for _, s, d, r in runs if not d)
         span = f", the others at {min(steps):,}-{max(steps):,}" if steps else ""
         lines.append(f"  {env} {arm}: {n_done}/{len(runs)} finished{span}")
         if every:

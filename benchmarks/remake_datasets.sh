@@ -3,7 +3,7 @@
 # each task's behaviour SAC trains until the mean of its last 10 training returns reaches
 # each level's target (datasets: in registry.yaml), recording each level at that point.
 # Resumable: rerun the same command; a finished task's datasets are kept, a killed one
-# continues from its last checkpoint (~/.cache/confounded-envs/collect/<task>/).
+# continues from its last checkpoint (~/.cache/confounded-envs/collect/<task>-v1/).
 #   bash benchmarks/remake_datasets.sh          # both lanes, one core each
 #   bash benchmarks/remake_datasets.sh a        # lane a only: Hopper, then HalfCheetah
 #   bash benchmarks/remake_datasets.sh b        # lane b only: Walker2d, then Ant

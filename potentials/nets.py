@@ -104,7 +104,7 @@ class HeadsMLP(nn.Module):
             if i == n - 1 and TRANSPOSED_OUTPUT and not torch.is_grad_enabled():
                 # Why transposed: (K, B, H) @ (K, H, 1) is a GEMM with N = 1, which runs at a
                 # few GFLOP/s; (K, 1, H) @ (K, H, B) is the same sums with N = B (a target
-                # call 1.07x faster, docs/performance.md). Not with grad: there the
+                # call 1.10x faster, docs/performance.md). Not with grad: there the
                 # backward of the transposed form lost more than the forward gained.
                 h = torch.baddbmm(b, w.transpose(1, 2), h.transpose(1, 2)).squeeze(1)
             else:

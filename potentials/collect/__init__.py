@@ -17,12 +17,13 @@ level: at the first episode end where the mean of the last 10 training returns
 reaches the level's target (``--target-returns``, by default the task's
 ``datasets:`` entry in registry.yaml), or at fixed budgets (``--budgets``). It records
 each level with its snapshot and writes ``confounded/<name>/<level>-v<N>`` under
-``$MINARI_DATASETS_PATH`` (``N``: the registry's current version, or
-``--dataset-version``). Actions are
+``$MINARI_DATASETS_PATH`` (``N``: the recipe's version for the whole recipe at its
+targets and default recording, else 0, or ``--dataset-version``). Actions are
 recorded **stochastically** (the policy's squashed-Gaussian sample,
 ``predict(deterministic=False)``): the potentials need action variance. Training
-is resumable: the work dir ``<out-dir>/<task>/`` holds the latest model and replay
-buffer (every ``--checkpoint-every`` steps and at each level), ``state.json``,
+is resumable: the work dir ``<out-dir>/<task>/`` (``<task>-v<N>/`` for a later
+version) holds the latest model and replay buffer (every ``--checkpoint-every`` steps
+and at each budget), ``state.json``,
 the level snapshots, ``train_log.csv`` and the recorded episodes; rerunning the
 same command after a kill continues from the latest checkpoint, and a larger last
 budget or step cap continues it further.

@@ -32,6 +32,10 @@ from potentials.collect.workdir import (
 __all__ = ["collect_sac"]
 
 
+DEFAULT_STEPS_PER_LEVEL = 100_000
+"""steps a SAC level records by default (``--steps-per-level``), as a registry recipe's do"""
+
+
 def _positive(**values: int | None) -> None:
     for name, v in values.items():
         if v is not None and v <= 0:
@@ -86,7 +90,13 @@ def _validate(
         budgets = list(budgets) if budgets else default_budgets(levels, steps)
         check_budgets(levels, budgets)
     if dataset_version is None:
-        dataset_version = recipe_version(base_id, levels, target_returns)
+        default = (seed, steps_per_level, episodes_per_level, max_episode_steps) == (
+            0,
+            DEFAULT_STEPS_PER_LEVEL,
+            None,
+            None,
+        )
+        dataset_version = recipe_version(base_id, levels, target_returns, default)
     if dataset_version < 0:
         raise UserError(f"dataset_version must be >= 0, got {dataset_version}.")
     return SacRun(
@@ -131,7 +141,7 @@ def collect_sac(
     steps: int = 120_000,
     target_returns: Sequence[float] | None = None,
     dataset_version: int | None = None,
-    steps_per_level: int | None = 100_000,
+    steps_per_level: int | None = DEFAULT_STEPS_PER_LEVEL,
     episodes_per_level: int | None = None,
     seed: int = 0,
     out_dir: str | Path | None = None,

@@ -18,7 +18,7 @@ from confounded_envs.argparsing import (
 )
 from confounded_envs.errors import UserError, run_cli
 from confounded_envs.registry import package_registry
-from potentials.collect.behaviour_sac import collect_sac
+from potentials.collect.behaviour_sac import DEFAULT_STEPS_PER_LEVEL, collect_sac
 from potentials.collect.levels import TINY_LEVELS, check_collectable
 from potentials.collect.progress import log
 from potentials.collect.report import report, update_doc
@@ -86,7 +86,8 @@ def _add_sac_flags(p: argparse.ArgumentParser) -> None:
         "--out-dir",
         type=Path,
         default=default_out_dir(),
-        help="work dir root: <out-dir>/<task>/ (resumable SAC state)",
+        help="work dir root: <out-dir>/<task>/, <task>-v<N>/ for a later dataset version "
+        "(resumable SAC state)",
     )
     g.add_argument(
         "--checkpoint-every",
@@ -210,7 +211,7 @@ def _collect(args: argparse.Namespace) -> list[str]:
         levels,
         **recipe_settings(args.task, levels, args.budgets, args.target_returns, args.steps),
         dataset_version=args.dataset_version,
-        steps_per_level=args.steps_per_level or 100_000,
+        steps_per_level=args.steps_per_level or DEFAULT_STEPS_PER_LEVEL,
         episodes_per_level=args.episodes_per_level,
         seed=args.seed,
         out_dir=args.out_dir,

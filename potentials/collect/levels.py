@@ -106,13 +106,23 @@ def check_target_returns(levels: Sequence[str], targets: Sequence[float]) -> Non
 
 
 def recipe_version(
-    base_id: str, levels: Sequence[str], target_returns: Sequence[float] | None
+    base_id: str,
+    levels: Sequence[str],
+    target_returns: Sequence[float] | None,
+    recording_is_default: bool = True,
 ) -> int:
-    """The dataset version these levels are: the registry recipe's if they are its levels
-    at its targets, else 0 (fixed budgets, or targets of one's own)."""
+    """The dataset version these levels are: the registry recipe's if they are all its
+    levels, in its order, at its targets, recorded as it records them (seed 0, 100,000
+    steps a level, the task's episode limit: ``recording_is_default``); else 0 (fixed
+    budgets, targets or levels of one's own, another seed or recording).
+
+    Why all the levels: a level's recording seed depends on its place in the list, so a
+    subset would record other episodes under the same ID."""
     task = package_registry().task(base_id)
     recipe = task.datasets if task else None
-    if recipe is None or target_returns is None or not set(levels) <= set(recipe.target_returns):
+    if recipe is None or target_returns is None or not recording_is_default:
         return 0
-    same = [recipe.target_returns[lv] for lv in levels] == [float(t) for t in target_returns]
+    same = list(levels) == list(recipe.target_returns) and [
+        float(t) for t in target_returns
+    ] == list(recipe.target_returns.values())
     return recipe.version if same else 0

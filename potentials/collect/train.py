@@ -148,6 +148,7 @@ def train_to_returns(
             checkpoint is kept, so a rerun with a larger cap continues from it.
     """
     assert run.target_returns is not None
+    _forget_after_checkpoint(state)
     model, resumed_from, csv_log, bar = _start(run, state, progress)
     levels = zip(run.levels, run.target_returns, strict=True)
     pending = [(lv, r) for lv, r in levels if lv not in state["reached"]]
@@ -177,6 +178,21 @@ def train_to_returns(
             f"{run.work} is kept: rerun with a larger --steps to continue from it."
         )
     return Trained(resumed_from, model.num_timesteps, stopped and bool(pending))
+
+
+def _forget_after_checkpoint(state: dict[str, Any]) -> None:
+    """Drop the levels reached after the checkpoint a resume starts from.
+
+    Why: the resumed run is reseeded there and takes another path; a level reached on
+    the killed path past that step would mix the two (and ``train_log.csv``, cut at the
+    checkpoint, no longer shows its crossing). It is reached again on the new path.
+    """
+    t = state["timesteps"]
+    for lv, r in list(state["reached"].items()):
+        if r["timesteps"] > t:
+            del state["reached"][lv]
+    for step in [k for k in state["snapshots"] if int(k) > t]:
+        del state["snapshots"][step]
 
 
 def _snapshot_level(

@@ -1,4 +1,5 @@
-"""The SAC work dir ``<out-dir>/<task>/``: its settings, ``state.json`` and checkpoints.
+"""The SAC work dir ``<out-dir>/<task>/`` (``<task>-v<N>/`` for dataset version N > 0):
+its settings, ``state.json`` and checkpoints.
 
 ``state.json`` says which files are current: ``latest`` (model and replay buffer of
 the newest checkpoint), ``snapshots`` (one model per level budget), ``timesteps``,

@@ -12,11 +12,12 @@ status = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(status)
 
 
-def _run(root: Path, env: str, arm: str, seed: int, step: int, done: bool = False) -> None:
+def _run(root: Path, env: str, arm: str, seed: int, step: int, done: bool = False, **kw) -> None:
     run = root / env / arm / f"seed{seed}"
-    (run / "snapshot").mkdir(parents=True)
-    (run / "config.json").write_text("{}")
-    (run / "snapshot" / "state.json").write_text(json.dumps({"timesteps": step}))
+    snap = kw.get("snapshot", "snapshot")
+    (run / snap).mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"total_steps": kw.get("budget", 300)}))
+    (run / snap / "state.json").write_text(json.dumps({"timesteps": step}))
     if done:
         (run / "done.json").write_text(json.dumps({"timesteps": 300}))
 
@@ -26,6 +27,8 @@ def test_runs_and_plan_stages_are_counted_from_the_files(tmp_path):
     _run(tmp_path, env, "none", 0, 300, done=True)
     _run(tmp_path, env, "none", 1, 100)
     _run(tmp_path, "Hopper-v5", "full", 0, 200)  # full runs live under the base task
+    # A run of its own budget (the recurrent arm's 80 here), caught mid-swap.
+    _run(tmp_path, env, "recurrent", 0, 50, budget=80, snapshot="snapshot.old")
     plan = tmp_path / "plan.yaml"
     plan.write_text(
         f"env: {env}\nbudget_steps: 300\n"
@@ -34,7 +37,8 @@ def test_runs_and_plan_stages_are_counted_from_the_files(tmp_path):
     lines = status.tree_lines(tmp_path, 300, every=True)
     assert f"  {env} none: 1/2 finished, the others at 100-100" in lines
     assert "  Hopper-v5 full: 0/1 finished, the others at 200-200" in lines
-    assert "  seed-steps left in the runs started: 300" in lines  # 200 + 100
+    assert f"  {env} recurrent: 0/1 finished, the others at 50-50" in lines
+    assert "  seed-steps left in the runs started: 330" in lines  # 200 + 100 + 30
     stage1, stage2 = status.plan_lines(tmp_path, plan)
     assert "1/3 runs finished, 300 seed-steps left" in stage1
     assert "1/3 runs finished, 500 seed-steps left" in stage2  # seed 2 not started: 300

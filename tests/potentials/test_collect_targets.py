@@ -59,11 +59,20 @@ def test_unreached_target_keeps_the_checkpoint_and_a_larger_cap_resumes(minari_t
     assert state["snapshots"] == {str(first): f"snapshot_{first}.zip"}
     assert (work / f"snapshot_{first}.zip").is_file() and list(minari_tmp.iterdir()) == []
 
+    # A kill after a level's snapshot but before the next checkpoint (forged here: simple
+    # "reached" at 260, past the checkpoint at 250): the resumed run, reseeded at 250,
+    # forgets it and reaches the level again on its own path.
+    forged = json.loads(json.dumps(state))
+    forged["reached"]["simple"]["timesteps"] = 260
+    forged["snapshots"]["260"] = "snapshot_260.zip"
+    (work / "state.json").write_text(json.dumps(forged))
+
     # A larger cap continues from the checkpoint (its buffer grown); other targets are refused.
     with pytest.raises(TargetNotReached, match="in 400 steps"):
         collect_sac("Hopper-v5", steps=400, **kw)
     again = json.loads((work / "state.json").read_text())
-    assert again["timesteps"] == 400 and again["reached"] == state["reached"]
+    assert again["timesteps"] == 400 and again["reached"]["simple"]["timesteps"] == 250
+    assert "260" not in again["snapshots"] and "250" in again["snapshots"]
     assert _stored(_buffer(work)) == 400 == _buffer(work).buffer_size
     ts = [t for t, _ in _log(work)]
     assert ts == sorted(ts) and ts[-1] > 250

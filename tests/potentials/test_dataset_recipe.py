@@ -42,7 +42,9 @@ def test_a_collection_is_the_recipes_version_only_at_the_recipes_targets():
     recipe = package_registry().tasks["Hopper-v5"].datasets
     targets = [recipe.target_returns[lv] for lv in LEVELS]
     assert recipe_version("Hopper-v5", LEVELS, targets) == recipe.version
-    assert recipe_version("Hopper-v5", LEVELS[1:], targets[1:]) == recipe.version
+    # A subset records other episodes (a level's seed is its place in the list).
+    assert recipe_version("Hopper-v5", LEVELS[1:], targets[1:]) == 0
+    assert recipe_version("Hopper-v5", LEVELS, targets, recording_is_default=False) == 0
     assert recipe_version("Hopper-v5", LEVELS, [t + 1 for t in targets]) == 0
     assert recipe_version("Hopper-v5", LEVELS, None) == 0  # fixed budgets
     assert recipe_version("Hopper-v5", ["a", "b", "c"], targets) == 0
