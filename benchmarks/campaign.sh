@@ -7,8 +7,9 @@
 # Steps that edit the repository (copying logs, the datasets doc, the registry's
 # reference scores, docs/results.md) are left to the session, which commits; the one
 # exception is the v1 samples, which the refits need (see below).
-#   1. evidence, stage 1 (issue 20), then its verdict; stage 2 only on "continue"
-#   2. the datasets' v1 remake (issue 21 item 4), two lanes
+#   1. evidence (issue 20): stage 1, its verdict (verdict_stage1.md), stage 2 only on
+#      "continue"
+#   2. the datasets' v1 remake (issue 21 item 4), two lanes, then the v1 samples
 #   3. the refits (issue 21 item 5): paper-rule and box causal side by side, then CQL
 #   4. lane a: SAC references Walker2d, Ant (issue 22 item 4);
 #      lane b: SAC reference HalfCheetah, then recurrent SAC (issue 23 item 5)
