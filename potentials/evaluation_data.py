@@ -37,7 +37,7 @@ from confounded_envs.errors import UserError
 from confounded_envs.masks import Mask
 from confounded_envs.potential import MLPPotential
 from confounded_envs.registry import package_registry
-from potentials.minari_io import NAMESPACE, dataset_version
+from potentials.dataset_ids import NAMESPACE, dataset_version
 
 __all__ = [
     "ROOT",

@@ -1,9 +1,7 @@
 """Finding, fetching and writing Minari datasets (local first; the remote only when asked).
 
-Dataset IDs made by ``potentials.collect`` are ``confounded/<name>/<level>-v<N>``,
-``<name>`` being the task's short name in ``registry.yaml`` (``hopper``,
-``halfcheetah``, ...) and ``<N>`` its current dataset version there (``datasets:``;
-the tiny data is ``-v0``). Official Minari IDs (``mujoco/hopper/expert-v0``,
+Dataset IDs made by ``potentials.collect`` are ``confounded/<name>/<level>-v<N>``
+(:mod:`potentials.dataset_ids`, re-exported here). Official Minari IDs (``mujoco/hopper/expert-v0``,
 ``D4RL/door/human-v2``) work the same way once they are in the local Minari
 directory (``$MINARI_DATASETS_PATH``, default ``~/.minari/datasets``).
 ``download=True`` tries Minari's remote, and fails within seconds when it is not
@@ -31,6 +29,7 @@ from minari.storage.datasets_root_dir import get_dataset_path
 from confounded_envs.errors import UserError
 from confounded_envs.provenance import requirements
 from confounded_envs.registry import package_registry
+from potentials.dataset_ids import NAMESPACE, dataset_id, dataset_version  # re-exported
 from potentials.diskfull import DiskFullError, disk_full_is_user_error
 
 __all__ = [
@@ -52,7 +51,6 @@ __all__ = [
     "write_dataset",
 ]
 
-NAMESPACE = "confounded"
 # SAC does not learn the Adroit hands from scratch at our budgets; use D4RL's.
 ADROIT_DATASETS = {
     "AdroitHandDoor-v1": ("D4RL/door/human-v2", "D4RL/door/cloned-v2", "D4RL/door/expert-v2"),
@@ -79,27 +77,6 @@ class DatasetUnreachableError(DatasetNotFoundError):
 
 class DatasetExistsError(UserError, FileExistsError):
     """The dataset to write is already there and ``overwrite`` was not given."""
-
-
-def dataset_id(base_id: str, level: str, version: int | None = None) -> str:
-    """``("Hopper-v5", "expert")`` -> ``"confounded/hopper/expert-v1"``.
-
-    The name is registry.yaml's; ``version`` defaults to the task's current dataset
-    version there (``datasets: version:``) for the levels its recipe names, else 0
-    (the tiny data, levels of one's own, a task without a recipe).
-    """
-    task = package_registry().task(base_id)
-    name = task.name if task else base_id.split("-")[0].lower()
-    if version is None:
-        recipe = task.datasets if task else None
-        version = recipe.version if recipe and level in recipe.target_returns else 0
-    return f"{NAMESPACE}/{name}/{level}-v{version}"
-
-
-def dataset_version(dataset_id: str) -> int | None:
-    """The ``N`` of an ID's ``-vN`` (``confounded/hopper/expert-v1`` -> 1), or None."""
-    tail = dataset_id.rsplit("-v", 1)
-    return int(tail[1]) if len(tail) == 2 and tail[1].isdigit() else None
 
 
 def datasets_root() -> Path:
