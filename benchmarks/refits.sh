@@ -8,6 +8,8 @@
 #   bash benchmarks/refits.sh box        # the same three with --propensity box (item 2)
 #   bash benchmarks/refits.sh cql        # CQL at the small budget, all 16 MuJoCo IDs
 # One fit a process, one thread: run two of these commands at once on two cores.
+# Then the rule, each refit against the registered one on the refit's data:
+#   python -m potentials.replacement ~/.cache/confounded-envs/refits/paper [--out FILE]
 set -euo pipefail
 ROOT=${REFITS_ROOT:-$HOME/.cache/confounded-envs/refits}
 THREE=(ConfoundedHopper-v5-mask2 ConfoundedWalker2d-v5-mask6 ConfoundedHalfCheetah-v5-mask1)

@@ -41,10 +41,12 @@ def write_random_checkpoint(
     actor_dim: int | None = None,
     seed: int = 0,
     hidden: tuple[int, ...] = (16, 16),
+    datasets: list[str] | None = None,
 ) -> Path:
     """Write a random-weight potential with full metadata; returns the weights path.
 
-    ``actor_dim`` makes a CQL-style actor-critic potential ``E_x Q(s, x)``.
+    ``actor_dim`` makes a CQL-style actor-critic potential ``E_x Q(s, x)``; ``datasets``
+    names the data it was "fitted" on (none by default).
     """
     rng = np.random.default_rng(seed)
     tensors, names = {}, [f"v{i}" for i in range(heads)]
@@ -74,6 +76,7 @@ def write_random_checkpoint(
         gamma=0.99,
         hyperparameters={"random": True},
         created="test",
+        datasets=list(datasets or []),
     )
     weights, _ = save_checkpoint(path, tensors, meta)
     return weights

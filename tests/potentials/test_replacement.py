@@ -1,0 +1,91 @@
+"""potentials.replacement: a refit replaces the registered checkpoint only if it is sound on
+95% of its data's states and ranks them better away from falls, both judged on that data."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from confounded_envs.checkpoints import load_checkpoint
+from confounded_envs.potential import MLPPotential
+from confounded_envs.registry import load_registry
+from confounded_envs.testing import write_random_checkpoint
+from potentials.evaluation_data import minari_data, potential_values
+from potentials.replacement import Judged, choose, decide, main
+
+ENV = "ConfoundedHopper-v5-mask2"
+
+
+def _j(share: float, rho: float) -> Judged:
+    return Judged(share, rho, 100, "states")
+
+
+@pytest.mark.parametrize(
+    "registered, candidate, replace, why",
+    [
+        (_j(1.0, 0.1), _j(0.94, 0.9), False, "94.0% of states, under 95%"),
+        (_j(1.0, 0.1), _j(0.95, 0.2), True, "Spearman away from falls 0.200 > 0.100"),
+        (_j(1.0, 0.3), _j(0.99, 0.3), False, "0.300 is not above the registered 0.300"),
+        (_j(1.0, math.nan), _j(0.99, -0.5), True, "-0.500 > nan"),  # undefined loses
+        (None, _j(0.96, math.nan), True, "nothing registered to beat"),
+    ],
+)
+def test_the_rule(registered, candidate, replace, why):
+    got, text = decide(registered, candidate)
+    assert got is replace and why in text
+
+
+def test_both_are_judged_on_the_refits_data_each_in_its_own_units(tiny_dataset, tmp_path):
+    old = write_random_checkpoint(tmp_path / "pkg" / ENV / "causal", seed=0, datasets=["x/y-v0"])
+    meta_path = old.with_suffix(".json")  # other reward units than the refit's (0, 1)
+    meta = json.loads(meta_path.read_text())
+    meta["reward_normalisation"] = {"mean": 0.5, "std": 2.0}
+    meta_path.write_text(json.dumps(meta))
+    reg = tmp_path / "registry.yaml"
+    reg.write_text(f"checkpoints: {{{ENV}: {{causal: {{path: {old}}}}}}}\n")
+    new = write_random_checkpoint(
+        tmp_path / "refits" / ENV / "causal", seed=1, datasets=[tiny_dataset]
+    )
+    (c,) = choose(tmp_path / "refits", load_registry(reg), "minari", 10_000)
+    assert (c.env_id, c.method, c.refit) == (ENV, "causal", new)
+    assert c.registered is not None and c.registered.n_states == c.candidate.n_states > 0
+    assert c.candidate.data == c.registered.data == f"minari: {tiny_dataset}"
+    assert (c.replace, c.why) == decide(c.registered, c.candidate)
+    # The refit's share, worked out here from its own data and units.
+    ckpt = load_checkpoint(new)
+    data = minari_data(ckpt.metadata)
+    share = np.mean(potential_values(MLPPotential(ckpt), data.obs) >= data.rtg)
+    assert c.candidate.sound_share == pytest.approx(share)
+    # The registered one on the same states, against the return-to-go in its own units.
+    was = load_checkpoint(old)
+    theirs = minari_data(dataclasses.replace(was.metadata, datasets=[tiny_dataset]))
+    assert not np.allclose(theirs.rtg, data.rtg)
+    share = np.mean(potential_values(MLPPotential(was), theirs.obs) >= theirs.rtg)
+    assert c.registered.sound_share == pytest.approx(share)
+
+
+def test_the_cli_prints_and_writes_the_table(tiny_dataset, tmp_path, capsys):
+    write_random_checkpoint(tmp_path / "refits" / ENV / "causal", datasets=[tiny_dataset])
+    reg = tmp_path / "registry.yaml"
+    reg.write_text("checkpoints: {}\n")
+    out = tmp_path / "choice.md"
+    argv = [str(tmp_path / "refits"), "--registry", str(reg), "--data", "minari"]
+    assert main([*argv, "--out", str(out)]) == 0
+    row = next(ln for ln in out.read_text().splitlines() if ln.startswith(f"| {ENV} |"))
+    assert "| none | n/a |" in row  # nothing registered for it in this registry
+    assert row in capsys.readouterr().out
+
+
+def test_bad_input_is_one_line(minari_tmp, tmp_path, capsys):
+    assert main([str(tmp_path)]) == 2
+    assert "no refits under" in capsys.readouterr().err
+    write_random_checkpoint(
+        tmp_path / ENV / "causal", datasets=["confounded/hopper/simple-v7"]
+    )  # neither local nor sampled
+    assert main([str(tmp_path), "--data", "sample"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no data of its datasets" in err[0]
