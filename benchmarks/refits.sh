@@ -10,6 +10,7 @@
 # One fit a process, one thread: run two of these commands at once on two cores.
 # Then the rule, each refit against the registered one on the refit's data:
 #   python -m potentials.replacement ~/.cache/confounded-envs/refits/paper [--out FILE]
+#   python -m potentials.replacement ~/.cache/confounded-envs/refits/box --against ~/.cache/confounded-envs/refits/paper
 set -euo pipefail
 ROOT=${REFITS_ROOT:-$HOME/.cache/confounded-envs/refits}
 THREE=(ConfoundedHopper-v5-mask2 ConfoundedWalker2d-v5-mask6 ConfoundedHalfCheetah-v5-mask1)

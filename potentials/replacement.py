@@ -1,20 +1,22 @@
-"""Whether a refit replaces the packaged checkpoint: issue 21's rule, on the same data.
+"""Whether a refit replaces the incumbent checkpoint: issue 21's rule, on the same data.
 
-    python -m potentials.replacement DIR [--registry FILE] [--data auto|minari|sample]
-        [--max-states N] [--out FILE]
+    python -m potentials.replacement DIR [--registry FILE | --against DIR2]
+        [--data auto|minari|sample] [--max-states N] [--out FILE]
 
 ``DIR`` holds refits as ``potentials.fit --out DIR`` writes them
 (``DIR/<env_id>/<method>.safetensors``, e.g. ``~/.cache/confounded-envs/refits/paper``).
-For each one, the refit and the registered checkpoint of the same env ID and method are
-judged on **the refit's data** (its datasets; the committed sample of their version, or
-the Minari datasets), each potential against the return-to-go in its own units (its own
-reward normalisation), so that the two are measured on the same states:
+For each one, the refit and the incumbent (the registered checkpoint of the same env ID
+and method; with ``--against DIR2``, the one in ``DIR2``, as in issue 21 item 2's side
+by side of the ``box`` and ``paper`` refits) are judged on **the refit's data** (its
+datasets: the committed sample of their version, or the Minari datasets), each potential
+against the return-to-go in its own units (its own reward normalisation), so that the
+two are measured on the same states:
 
 - the share of states where the potential is at least the return-to-go;
 - Spearman(potential, return-to-go) over the states away from falls
   (:func:`potentials.informativeness.informativeness`).
 
-The refit replaces the registered one only if it is at least the return-to-go on
+The refit replaces the incumbent only if it is at least the return-to-go on
 :data:`SOUND_SHARE` of the states **and** its Spearman away from falls is higher
 (:func:`decide`). This prints the table; it registers nothing
 (``scripts/pretrain_potentials.py --register`` does, for the winners).
@@ -29,7 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,11 +41,21 @@ from confounded_envs.argparsing import OneLineErrorParser, positive_int
 from confounded_envs.checkpoints import Checkpoint, load_checkpoint
 from confounded_envs.errors import UserError, run_cli
 from confounded_envs.potential import MLPPotential
-from confounded_envs.registry import Registry, load_registry, package_registry
+from confounded_envs.registry import CheckpointEntry, load_registry, package_registry
 from potentials.evaluation_data import MAX_STATES, eval_data, potential_values
 from potentials.informativeness import informativeness
 
-__all__ = ["SOUND_SHARE", "Judged", "Choice", "judge", "decide", "choose", "table", "main"]
+__all__ = [
+    "SOUND_SHARE",
+    "Judged",
+    "Choice",
+    "judge",
+    "decide",
+    "refits_in",
+    "choose",
+    "table",
+    "main",
+]
 
 PROG = "python -m potentials.replacement"
 SOUND_SHARE = 0.95
@@ -68,7 +80,7 @@ class Choice:
     env_id: str
     method: str
     refit: Path
-    registered: Judged | None
+    incumbent: Judged | None
     candidate: Judged
     replace: bool
     why: str
@@ -86,34 +98,45 @@ def judge(ckpt: Checkpoint, datasets: Sequence[str], mode: str, max_states: int)
     return Judged(share, stats.spearman_away, stats.n_states, found.label)
 
 
-def decide(registered: Judged | None, candidate: Judged) -> tuple[bool, str]:
+def decide(incumbent: Judged | None, candidate: Judged) -> tuple[bool, str]:
     """(replace?, why) under the rule above; an undefined Spearman loses to any other."""
     pct = 100 * candidate.sound_share
     if candidate.sound_share < SOUND_SHARE:
         return False, f"the refit is at least the return-to-go on {pct:.1f}% of states, under 95%"
-    if registered is None:
-        return True, f"sound on {pct:.1f}% of states; nothing registered to beat"
+    if incumbent is None:
+        return True, f"sound on {pct:.1f}% of states; no incumbent to beat"
 
     def rho(j: Judged) -> float:
         return -math.inf if math.isnan(j.spearman_away) else j.spearman_away
 
-    new, old = candidate.spearman_away, registered.spearman_away
-    if rho(candidate) > rho(registered):
+    new, old = candidate.spearman_away, incumbent.spearman_away
+    if rho(candidate) > rho(incumbent):
         return True, f"sound on {pct:.1f}% and Spearman away from falls {new:.3f} > {old:.3f}"
-    return False, f"Spearman away from falls {new:.3f} is not above the registered {old:.3f}"
+    return False, f"Spearman away from falls {new:.3f} is not above the incumbent's {old:.3f}"
 
 
-def choose(refits: str | Path, registry: Registry, mode: str, max_states: int) -> list[Choice]:
-    """A :class:`Choice` per refit under ``refits``."""
-    paths = sorted(Path(refits).glob("*/*.safetensors"))
+def refits_in(directory: str | Path) -> dict[tuple[str, str], CheckpointEntry]:
+    """The checkpoints of ``directory/<env_id>/<method>.safetensors``, by (env ID, method)."""
+    paths = sorted(Path(directory).glob("*/*.safetensors"))
     if not paths:
         raise UserError(
-            f"no refits under {refits}: expected <env_id>/<method>.safetensors, "
+            f"no refits under {directory}: expected <env_id>/<method>.safetensors, "
             "as python -m potentials.fit --out DIR writes them."
         )
+    return {(p.parent.name, p.stem): CheckpointEntry(p.parent.name, p.stem, p) for p in paths}
+
+
+def choose(
+    refits: str | Path,
+    incumbents: Mapping[tuple[str, str], CheckpointEntry],
+    mode: str,
+    max_states: int,
+) -> list[Choice]:
+    """A :class:`Choice` per refit under ``refits`` against ``incumbents`` (a registry's
+    ``checkpoints``, or :func:`refits_in` of another directory)."""
     out = []
-    for path in paths:
-        env_id, method = path.parent.name, path.stem
+    for (env_id, method), found in refits_in(refits).items():
+        path = found.path
         cand = load_checkpoint(path)
         datasets = cand.metadata.datasets
         mine = judge(cand, datasets, mode, max_states)
@@ -123,7 +146,7 @@ def choose(refits: str | Path, registry: Registry, mode: str, max_states: int) -
                 "committed sample (bash benchmarks/remake_datasets.sh samples) or use "
                 "--data minari with the datasets local."
             )
-        entry = registry.checkpoints.get((env_id, method))
+        entry = incumbents.get((env_id, method))
         theirs = None
         if entry is not None:
             old = load_checkpoint(
@@ -144,12 +167,12 @@ def _cells(j: Judged | None) -> list[str]:
 def table(choices: list[Choice]) -> str:
     """The markdown table of the choices, with the data they were judged on."""
     lines = [
-        "| env ID | method | refit: >= RTG | refit: Spearman away | registered: >= RTG | "
-        "registered: Spearman away | states | replace? | why |",
+        "| env ID | method | refit: >= RTG | refit: Spearman away | incumbent: >= RTG | "
+        "incumbent: Spearman away | states | replace? | why |",
         "|---|---|---:|---:|---:|---:|---:|---|---|",
     ]
     for c in choices:
-        cells = [c.env_id, c.method, *_cells(c.candidate), *_cells(c.registered)]
+        cells = [c.env_id, c.method, *_cells(c.candidate), *_cells(c.incumbent)]
         cells += [f"{c.candidate.n_states:,}", "**yes**" if c.replace else "no", c.why]
         lines.append("| " + " | ".join(cells) + " |")
     data = sorted({c.candidate.data for c in choices})
@@ -160,7 +183,13 @@ def table(choices: list[Choice]) -> str:
 def build_parser() -> OneLineErrorParser:
     p = OneLineErrorParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("refits", type=Path, help="refit checkpoints: DIR/<env_id>/<method>")
-    p.add_argument("--registry", type=Path, help="default: the package's")
+    against = p.add_mutually_exclusive_group()
+    against.add_argument(
+        "--registry", type=Path, help="the incumbents' registry (default: the package's)"
+    )
+    against.add_argument(
+        "--against", type=Path, metavar="DIR2", help="the incumbents: the refits in DIR2"
+    )
     p.add_argument("--data", choices=["auto", "minari", "sample"], default="auto")
     p.add_argument("--max-states", type=positive_int, default=MAX_STATES)
     p.add_argument("--out", type=Path, help="also write the table here")
@@ -171,8 +200,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
 
     def run() -> int:
-        registry = load_registry(args.registry) if args.registry else package_registry()
-        text = table(choose(args.refits, registry, args.data, args.max_states))
+        if args.against:
+            incumbents = refits_in(args.against)
+        else:
+            reg = load_registry(args.registry) if args.registry else package_registry()
+            incumbents = reg.checkpoints
+        text = table(choose(args.refits, incumbents, args.data, args.max_states))
         print(text)
         if args.out:
             args.out.write_text(text + "\n")

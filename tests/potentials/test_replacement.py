@@ -29,9 +29,9 @@ def _j(share: float, rho: float) -> Judged:
     [
         (_j(1.0, 0.1), _j(0.94, 0.9), False, "94.0% of states, under 95%"),
         (_j(1.0, 0.1), _j(0.95, 0.2), True, "Spearman away from falls 0.200 > 0.100"),
-        (_j(1.0, 0.3), _j(0.99, 0.3), False, "0.300 is not above the registered 0.300"),
+        (_j(1.0, 0.3), _j(0.99, 0.3), False, "0.300 is not above the incumbent's 0.300"),
         (_j(1.0, math.nan), _j(0.99, -0.5), True, "-0.500 > nan"),  # undefined loses
-        (None, _j(0.96, math.nan), True, "nothing registered to beat"),
+        (None, _j(0.96, math.nan), True, "no incumbent to beat"),
     ],
 )
 def test_the_rule(registered, candidate, replace, why):
@@ -50,11 +50,11 @@ def test_both_are_judged_on_the_refits_data_each_in_its_own_units(tiny_dataset, 
     new = write_random_checkpoint(
         tmp_path / "refits" / ENV / "causal", seed=1, datasets=[tiny_dataset]
     )
-    (c,) = choose(tmp_path / "refits", load_registry(reg), "minari", 10_000)
+    (c,) = choose(tmp_path / "refits", load_registry(reg).checkpoints, "minari", 10_000)
     assert (c.env_id, c.method, c.refit) == (ENV, "causal", new)
-    assert c.registered is not None and c.registered.n_states == c.candidate.n_states > 0
-    assert c.candidate.data == c.registered.data == f"minari: {tiny_dataset}"
-    assert (c.replace, c.why) == decide(c.registered, c.candidate)
+    assert c.incumbent is not None and c.incumbent.n_states == c.candidate.n_states > 0
+    assert c.candidate.data == c.incumbent.data == f"minari: {tiny_dataset}"
+    assert (c.replace, c.why) == decide(c.incumbent, c.candidate)
     # The refit's share, worked out here from its own data and units.
     ckpt = load_checkpoint(new)
     data = minari_data(ckpt.metadata)
@@ -65,7 +65,7 @@ def test_both_are_judged_on_the_refits_data_each_in_its_own_units(tiny_dataset, 
     theirs = minari_data(dataclasses.replace(was.metadata, datasets=[tiny_dataset]))
     assert not np.allclose(theirs.rtg, data.rtg)
     share = np.mean(potential_values(MLPPotential(was), theirs.obs) >= theirs.rtg)
-    assert c.registered.sound_share == pytest.approx(share)
+    assert c.incumbent.sound_share == pytest.approx(share)
 
 
 def test_the_cli_prints_and_writes_the_table(tiny_dataset, tmp_path, capsys):
@@ -78,6 +78,14 @@ def test_the_cli_prints_and_writes_the_table(tiny_dataset, tmp_path, capsys):
     row = next(ln for ln in out.read_text().splitlines() if ln.startswith(f"| {ENV} |"))
     assert "| none | n/a |" in row  # nothing registered for it in this registry
     assert row in capsys.readouterr().out
+    # --against: the incumbents are another directory's refits (box against paper).
+    write_random_checkpoint(tmp_path / "paper" / ENV / "causal", seed=3, datasets=[tiny_dataset])
+    assert (
+        main([str(tmp_path / "refits"), "--against", str(tmp_path / "paper"), "--data", "minari"])
+        == 0
+    )
+    row = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith(f"| {ENV} |"))
+    assert "| none | n/a |" not in row
 
 
 def test_bad_input_is_one_line(minari_tmp, tmp_path, capsys):
