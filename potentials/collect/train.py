@@ -201,7 +201,7 @@ def _snapshot_level(
     """Save the policy that just reached ``level``'s target, and say so in ``state.json``.
 
     ``state["latest"]`` still names the last checkpoint: a kill before the next one
-    resumes from there with this level done.
+    resumes from there and reaches the level again (:func:`_forget_after_checkpoint`).
     """
     lv, target = level
     t = model.num_timesteps
