@@ -42,6 +42,7 @@ from confounded_envs.checkpoints import Checkpoint, load_checkpoint
 from confounded_envs.errors import UserError, run_cli
 from confounded_envs.potential import MLPPotential
 from confounded_envs.registry import CheckpointEntry, load_registry, package_registry
+from potentials.checkpoint_report import NOT_VALUES
 from potentials.evaluation_data import MAX_STATES, eval_data, potential_values
 from potentials.informativeness import informativeness
 
@@ -98,8 +99,14 @@ def judge(ckpt: Checkpoint, datasets: Sequence[str], mode: str, max_states: int)
     return Judged(share, stats.spearman_away, stats.n_states, found.label)
 
 
-def decide(incumbent: Judged | None, candidate: Judged) -> tuple[bool, str]:
-    """(replace?, why) under the rule above; an undefined Spearman loses to any other."""
+def decide(incumbent: Judged | None, candidate: Judged, method: str = "causal") -> tuple[bool, str]:
+    """(replace?, why) under the rule above; an undefined Spearman loses to any other.
+
+    A potential that is not a value (T-REX's learned reward) is not judged: the rule
+    compares a value with the return-to-go.
+    """
+    if method in NOT_VALUES:
+        return False, f"not judged: the rule needs a value, and {method}'s is {NOT_VALUES[method]}"
     pct = 100 * candidate.sound_share
     if candidate.sound_share < SOUND_SHARE:
         return False, f"the refit is at least the return-to-go on {pct:.1f}% of states, under 95%"
@@ -153,7 +160,7 @@ def choose(
                 entry.path, sha256=entry.sha256, metadata_sha256=entry.metadata_sha256
             )
             theirs = judge(old, datasets, mode, max_states)
-        replace, why = decide(theirs, mine)
+        replace, why = decide(theirs, mine, method)
         out.append(Choice(env_id, method, path, theirs, mine, replace, why))
     return out
 

@@ -39,6 +39,11 @@ def test_the_rule(registered, candidate, replace, why):
     assert got is replace and why in text
 
 
+def test_a_potential_that_is_not_a_value_is_not_judged():
+    got, why = decide(_j(0.1, 0.1), _j(1.0, 0.9), method="trex")
+    assert got is False and "not judged" in why and "learned reward" in why
+
+
 def test_both_are_judged_on_the_refits_data_each_in_its_own_units(tiny_dataset, tmp_path):
     old = write_random_checkpoint(tmp_path / "pkg" / ENV / "causal", seed=0, datasets=["x/y-v0"])
     meta_path = old.with_suffix(".json")  # other reward units than the refit's (0, 1)
@@ -54,7 +59,7 @@ def test_both_are_judged_on_the_refits_data_each_in_its_own_units(tiny_dataset, 
     assert (c.env_id, c.method, c.refit) == (ENV, "causal", new)
     assert c.incumbent is not None and c.incumbent.n_states == c.candidate.n_states > 0
     assert c.candidate.data == c.incumbent.data == f"minari: {tiny_dataset}"
-    assert (c.replace, c.why) == decide(c.incumbent, c.candidate)
+    assert (c.replace, c.why) == decide(c.incumbent, c.candidate, "causal")
     # The refit's share, worked out here from its own data and units.
     ckpt = load_checkpoint(new)
     data = minari_data(ckpt.metadata)
