@@ -160,6 +160,8 @@ def choose(
                 entry.path, sha256=entry.sha256, metadata_sha256=entry.metadata_sha256
             )
             theirs = judge(old, datasets, mode, max_states)
+            if theirs is None:  # the same data as the refit's: not expected; never a win
+                raise UserError(f"{entry.path}: could not be judged on {mine.data}.")
         replace, why = decide(theirs, mine, method)
         out.append(Choice(env_id, method, path, theirs, mine, replace, why))
     return out
