@@ -64,6 +64,8 @@ USER_FACING = [
     "potentials/hyperparams.py",
     "potentials/minari_io.py",
     "potentials/phi_mean.py",
+    "potentials/dataset_ids.py",
+    "potentials/replacement.py",
     "potentials/transitions.py",
     "potentials/collect/__init__.py",
     "potentials/collect/__main__.py",
@@ -73,6 +75,8 @@ USER_FACING = [
     "potentials/collect/report.py",
     "potentials/collect/behaviour_sac.py",
     "potentials/collect/tiny.py",
+    "potentials/collect/train.py",
+    "potentials/collect/workdir.py",
 ]
 
 BARE = ("ValueError", "TypeError")
