@@ -32,6 +32,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import confounded_envs  # noqa: E402, F401
+from confounded_envs.provenance import machine  # noqa: E402
 from confounded_envs.testing import write_random_checkpoint  # noqa: E402
 
 ID = "ConfoundedHopper-v5-mask2"
@@ -170,14 +171,13 @@ def _report(single: Summary, vector: Summary, args) -> str:
     torch_us = us["masked+shaped (torch, reference)"] - us["masked"]
     vus = {k: 1e6 / v * 8 for k, v in vector.rate.items()}  # per vector step of 8
     vpot_us = vus["masked+shaped (batched)"] - vus["masked"]
-    cpu = platform.processor() or platform.machine()
     return "\n".join(
         [
             "## Env overhead (benchmarks/env_overhead.py)",
             "",
             "Command: `python benchmarks/env_overhead.py "
             f"--steps {args.steps} --rounds {args.rounds}`  ",
-            f"Machine: {os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}, "
+            f"Machine: {machine()}, Python {platform.python_version()}, "
             f"date {date.today().isoformat()}. {args.rounds} rounds of {args.steps}-step "
             "trials (vector: the same number of env steps), variants in alternating order "
             "within a round; CPU time.",

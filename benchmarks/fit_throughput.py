@@ -52,6 +52,7 @@ import torch
 
 from confounded_envs.argparsing import add_threads_flag
 from confounded_envs.errors import UserError, run_cli
+from confounded_envs.provenance import machine
 from potentials.causal import (
     CausalConfig,
     Prepared,
@@ -403,17 +404,6 @@ def _bf16_fit_agreement(cfg, prep, t, tmp, policy, model, epochs: int) -> dict[s
     }
 
 
-def _cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _native_bf16() -> bool:
     try:
         flags = Path("/proc/cpuinfo").read_text()
@@ -470,7 +460,7 @@ def _report(rates, err, args, cfg: CausalConfig, commit: str, note: str) -> str:
         "## Causal fit throughput (benchmarks/fit_throughput.py)",
         "",
         f"Command: `{cmd}`  ",
-        f"Date {date.today().isoformat()}; machine: {_cpu_model()} ({platform.machine()}), "
+        f"Date {date.today().isoformat()}; machine: {machine()}, "
         f"{args.threads} torch thread(s), torch {torch.__version__}, Python "
         f"{platform.python_version()}; {bf16}.  ",
         f"Batch {cfg.batch_size}, K = {cfg.n_alternatives}, {D} state / {A} action dims "

@@ -29,7 +29,6 @@ It writes ``docs/results/memory_check.md`` and the runs' ``eval.csv`` files unde
 from __future__ import annotations
 
 import argparse
-import platform
 import shutil
 import sys
 from dataclasses import replace
@@ -39,6 +38,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+
+from confounded_envs.provenance import machine
 
 HORIZON = 20
 ENV_ID = "CueMemory-v0"
@@ -112,15 +113,6 @@ def _score(run: Path) -> float:
     return float(np.mean([float(r["mean_return"]) for r in rows[-LAST_EVALS:]]))
 
 
-def _cpu() -> str:
-    for line in (
-        Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").is_file() else []
-    ):
-        if line.startswith("model name"):
-            return f"{line.split(':', 1)[1].strip()} ({platform.machine()})"
-    return platform.machine()
-
-
 def report(out: Path) -> str:
     from scipy import stats
 
@@ -133,7 +125,7 @@ def report(out: Path) -> str:
     return f"""# Memory check: recurrent SAC against feed-forward SAC on CueMemory-v0
 
 Command: `python benchmarks/memory_check.py` (plan and task in its docstring, fixed before
-the runs), {date.today()}, {_cpu()}, torch {torch.__version__}, one thread.
+the runs), {date.today()}, {machine()}, torch {torch.__version__}, one thread.
 {STEPS:,} env steps, seeds {", ".join(map(str, SEEDS))}; score: the mean return of the last
 {LAST_EVALS} evaluations (10 episodes each). A memory earns 0, the best memoryless
 policy {MEMORYLESS_BEST:.0f}, a uniform random one about -26.7.

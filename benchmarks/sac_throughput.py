@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import platform
 import random
 import statistics
 import sys
@@ -48,6 +47,7 @@ from confounded_envs.benchmark.engines.recurrent import runner as recurrent
 from confounded_envs.benchmark.envs import make_train_env
 from confounded_envs.benchmark.runner import JobContext, prepare_job
 from confounded_envs.benchmark.split_lr_sac import make_sac, without_log_folder
+from confounded_envs.provenance import machine
 
 ENV, WARM = "ConfoundedHopper-v5-mask2", 600  # "full": Hopper-v5, 11 observation dims
 
@@ -195,8 +195,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _table(vs, rates, ratios, gemm, bf16, args) -> str:  # type: ignore[no-untyped-def]
     lines = [
-        f"# SAC throughput ({date.today()}, {platform.machine()}, "
-        f"{platform.processor() or 'cpu'}, torch {torch.__version__}, 1 thread)",
+        f"# SAC throughput ({date.today()}, {machine()}, torch {torch.__version__}, 1 thread)",
         "",
         f"`python benchmarks/sac_throughput.py --grid {args.grid} --rounds {args.rounds} "
         f"--steps {args.steps}`; seed-steps per CPU-second, median over rounds; the ratio to "

@@ -44,7 +44,6 @@ Episodes are reset with seeds no training or protocol evaluation uses (10**8 + i
 from __future__ import annotations
 
 import argparse
-import platform
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -61,6 +60,7 @@ from confounded_envs.benchmark.markdown import md_table
 from confounded_envs.benchmark.policies import RunPolicy, load_policy, read_run_config
 from confounded_envs.errors import UserError
 from confounded_envs.masks import Mask
+from confounded_envs.provenance import machine
 from confounded_envs.wrappers import MaskObservation
 
 SEED_BASE = 10**8  # far from the protocol's training and evaluation seeds
@@ -308,7 +308,7 @@ def main(argv: list[str] | None = None) -> None:
         notes = "".join(f"\n- not scored: {s}" for s in skipped)
         args.out.write_text(
             f"# {title} along the agents' trajectories ({args.env})\n\n"
-            f"`{cmd}` ({platform.machine()} CPU, {stamp}); {args.episodes} deterministic "
+            f"`{cmd}` ({machine()}, {stamp}); {args.episodes} deterministic "
             "episodes per agent. A `full` agent's states are scored by the potential of their "
             f"masked view.\n\n{table}\n" + (f"\n{notes.lstrip()}\n" if notes else "")
         )

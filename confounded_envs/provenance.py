@@ -10,13 +10,22 @@ One owner for the list and the lookup, so a checkpoint's JSON, a Minari dataset'
 
 from __future__ import annotations
 
+import os
+import platform
 import subprocess
 from collections.abc import Iterable
 from functools import cache
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-__all__ = ["FIT_LIBRARIES", "library_versions", "requirements", "source_revision"]
+__all__ = [
+    "FIT_LIBRARIES",
+    "library_versions",
+    "requirements",
+    "source_revision",
+    "cpu_model",
+    "machine",
+]
 
 # What decides a potential's numbers: the simulator, the env API, the arrays, the nets.
 FIT_LIBRARIES = ("confounded-envs", "gymnasium", "mujoco", "numpy", "torch")
@@ -57,3 +66,26 @@ def source_revision() -> str | None:
         capture_output=True, text=True, timeout=10,
     ).stdout.strip()  # fmt: skip
     return out.stdout.strip() + ("-dirty" if dirty else "")
+
+
+@cache
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else what :mod:`platform` knows.
+
+    Timings are only comparable on the same CPU, so every timing this project records
+    names it, from this one function.
+    """
+    info = Path("/proc/cpuinfo")
+    try:
+        lines = info.read_text().splitlines() if info.is_file() else []
+    except OSError:
+        lines = []
+    for line in lines:
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
+def machine() -> str:
+    """One line for a timing's record: ``"AMD EPYC (x86_64, 2 CPUs)"``."""
+    return f"{cpu_model()} ({platform.machine()}, {os.cpu_count()} CPUs)"

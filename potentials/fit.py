@@ -154,6 +154,19 @@ def evaluate_checkpoint(weights: Path, tr, scale, gamma: float) -> dict[str, Any
     }
 
 
+def cost_record(run_dir: Path) -> dict[str, Any] | None:
+    """The fit's wall and CPU seconds (summed over resumes), torch threads and machine."""
+    import torch
+
+    from confounded_envs.provenance import machine
+    from potentials.training import fit_cost
+
+    cost = fit_cost(run_dir)
+    if cost is None:  # a method that does not train through the Trainer
+        return None
+    return {**cost, "torch_threads": torch.get_num_threads(), "machine": machine()}
+
+
 def fit(
     env_id: str,
     method_name: str,
@@ -166,8 +179,9 @@ def fit(
 ) -> tuple[Path, dict[str, Any]]:
     """Load, normalise, fit, write the checkpoint and evaluate it; returns (weights, metrics).
 
-    The evaluation on the data (and the command, when given) is stored in the
-    checkpoint's metadata ``metrics``, so ``docs/checkpoints.md`` is made from the files.
+    The evaluation on the data, what the fit cost (``cost``: wall and CPU seconds, torch
+    threads, the CPU) and the command, when given, are stored in the checkpoint's
+    metadata ``metrics``, so ``docs/checkpoints.md`` is made from the files.
     A causal fit also records ``phi_mean`` (the constant of ``shaping="constant"``): on
     the task's committed sample when the checkout has one, else on the fitting data.
     """
@@ -205,9 +219,10 @@ def fit(
         from potentials.phi_mean import phi_mean_of
 
         phi_mean, phi_mean_data = phi_mean_of(load_checkpoint(weights), tr)
-    # Second write: the same weights with the evaluation (and phi_mean) in the metadata.
+    # Second write: the same weights with the evaluation, the cost (and phi_mean) in the
+    # metadata.
     write(
-        metrics={"evaluation": metrics, "command": command},
+        metrics={"evaluation": metrics, "command": command, "cost": cost_record(run_dir)},
         phi_mean=phi_mean,
         phi_mean_data=phi_mean_data,
     )

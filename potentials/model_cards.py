@@ -5,7 +5,8 @@
 writes ``DIR/<env_id>/<method>.md`` for every checkpoint of the registry. The front
 matter (machine-readable, as Hugging Face model cards have it) holds the env, the
 method, the datasets, the hyperparameters, the hashes, the license, the library
-versions of the fit ("not recorded" for checkpoints made before they were) and,
+versions of the fit and its cost in CPU-hours on which machine ("not recorded" for
+checkpoints made before they were) and,
 where data was found, the informativeness statistics and verdict
 (:mod:`potentials.informativeness`). The body says how to use it and what it is not.
 """
@@ -60,6 +61,20 @@ def _informativeness(m: Measured | None) -> dict[str, Any] | str:
     return out
 
 
+def _cost(cost: dict[str, Any] | None) -> dict[str, Any] | str:
+    """The fit's CPU-hours, wall hours, threads and machine (new fits record them)."""
+    if not cost:
+        return NOT_RECORDED
+    hours = cost.get("cpu_hours")
+    wall = cost.get("wall_s")
+    return {
+        "cpu_hours": NOT_RECORDED if hours is None else round(hours, 3),
+        "wall_hours": NOT_RECORDED if wall is None else round(wall / 3600, 3),
+        "torch_threads": cost.get("torch_threads"),
+        "machine": cost.get("machine"),
+    }
+
+
 def card_front_matter(meta: dict[str, Any], entry: Any, m: Measured | None) -> dict[str, Any]:
     """The card's YAML front matter, from the checkpoint's JSON and its registry entry."""
     return {
@@ -77,6 +92,7 @@ def card_front_matter(meta: dict[str, Any], entry: Any, m: Measured | None) -> d
         "package_version": meta.get("package_version") or NOT_RECORDED,
         "created": meta.get("created") or NOT_RECORDED,
         "library_versions": meta.get("versions") or NOT_RECORDED,
+        "fit_cost": _cost(meta.get("metrics", {}).get("cost")),
         "informativeness": _informativeness(m),
     }
 

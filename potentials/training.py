@@ -3,7 +3,9 @@
 A fit is one or more :class:`Phase` objects run by a :class:`Trainer` in a run
 directory. After every epoch the trainer writes ``<phase>.pt`` (module and
 optimiser states, the random generator, the history and the best states so
-far) atomically, and ``<phase>.csv`` (one row of losses per epoch). Started
+far) atomically, ``<phase>.csv`` (one row of losses per epoch) and ``cost.json``
+(each phase's epochs, wall and CPU seconds, summed over resumes: what a fit cost,
+kept apart from the history so that a resumed fit's history equals an uninterrupted one's). Started
 again with the same config, a killed fit resumes after its last finished epoch
 and ends with the same weights as an uninterrupted one: every random draw
 comes from the trainer's generator, whose state is in the snapshot.
@@ -18,6 +20,7 @@ import copy
 import csv
 import dataclasses
 import json
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -40,7 +43,32 @@ __all__ = [
     "ConfigMismatch",
     "minibatches",
     "torch_threads",
+    "COST_FILE",
+    "fit_cost",
 ]
+
+
+COST_FILE = "cost.json"
+
+
+def fit_cost(run_dir: str | Path) -> dict[str, Any] | None:
+    """What the fit in ``run_dir`` cost, summed over its phases and resumes, or None.
+
+    ``{"wall_s", "cpu_s", "cpu_hours", "phases": {...}}``; a total is None (unknown, not
+    0) when a phase was resumed from a snapshot made before costs were kept.
+    """
+    path = Path(run_dir) / COST_FILE
+    if not path.is_file():
+        return None
+    phases = json.loads(path.read_text())
+
+    def total(key: str) -> float | None:
+        values = [p[key] for p in phases.values()]
+        return None if None in values else float(sum(values))
+
+    wall, cpu = total("wall_s"), total("cpu_s")
+    hours = None if cpu is None else cpu / 3600
+    return {"wall_s": wall, "cpu_s": cpu, "cpu_hours": hours, "phases": phases}
 
 
 class ConfigMismatch(MixedResumeError):
@@ -138,6 +166,7 @@ class Trainer:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.progress = progress
+        self.cost: dict[str, dict[str, Any]] = {}  # phase -> epochs, wall_s, cpu_s
         self.generator = torch.Generator().manual_seed(seed)
         self._check_config(config)
         if data_fingerprint is not None:
@@ -194,6 +223,7 @@ class Trainer:
         best: dict[str, Any] = {}
         if snap.exists():
             history, best = self._load(snap, phase)
+        cost = self.cost.setdefault(phase.name, {"epochs": 0, "wall_s": 0.0, "cpu_s": 0.0})
         if len(history) > phase.epochs:
             raise ConfigMismatch(
                 f"{self.run_dir} already holds {len(history)} epochs of {phase.name}, more than "
@@ -203,8 +233,13 @@ class Trainer:
         for epoch in range(len(history), phase.epochs):
             if phase.stop is not None and phase.stop(history):
                 break
+            wall, cpu = time.perf_counter(), time.process_time()
             metrics = {"epoch": epoch, **phase.epoch_fn(epoch)}
             history.append(metrics)
+            cost["epochs"] = len(history)
+            if cost["wall_s"] is not None:  # None: resumed from a snapshot without costs
+                cost["wall_s"] += time.perf_counter() - wall
+                cost["cpu_s"] += time.process_time() - cpu
             for name, metric in phase.select.items():
                 value = metrics[metric]
                 # NaN never wins, and a NaN best (older snapshots) loses to anything.
@@ -213,6 +248,7 @@ class Trainer:
                     best[name] = {"value": metrics[metric], "epoch": epoch, "state": state}
             self._save(snap, phase, history, best)
             self._write_csv(phase.name, history)
+            self._write_cost()
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix({k: f"{v:.4g}" for k, v in metrics.items() if k != "epoch"})
@@ -229,6 +265,7 @@ class Trainer:
             "generator": self.generator.get_state(),
             "history": history,
             "best": best,
+            "cost": self.cost[phase.name],
         }
         # atomic: a kill mid-write leaves the previous snapshot
         with replaced_via(snap, snap.with_suffix(".pt.tmp")) as tmp:
@@ -241,7 +278,15 @@ class Trainer:
         for k, o in phase.optimizers.items():
             o.load_state_dict(state["optimizers"][k])
         self.generator.set_state(state["generator"])
+        # a snapshot from before costs were kept: its epochs' cost is unknown (not 0)
+        unknown = {"epochs": len(state["history"]), "wall_s": None, "cpu_s": None}
+        self.cost[phase.name] = dict(state.get("cost", unknown))
         return state["history"], state["best"]
+
+    def _write_cost(self) -> None:
+        path = self.run_dir / COST_FILE
+        with disk_full_is_user_error(path):
+            path.write_text(json.dumps(self.cost, indent=2) + "\n")
 
     def _write_csv(self, name: str, history: list[dict[str, float]]) -> None:
         keys = list(dict.fromkeys(k for row in history for k in row))

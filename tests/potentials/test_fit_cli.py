@@ -69,6 +69,12 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
 
     assert meta["versions"]["torch"] == torch.__version__
     assert set(meta["versions"]) >= {"gymnasium", "mujoco", "numpy", "torch"}
+    cost = meta["metrics"]["cost"]  # what the fit cost, on which machine
+    assert cost["cpu_s"] > 0 and cost["torch_threads"] == 1 and "CPUs" in cost["machine"]
+    logs = (out / ID / f"{method}.run").glob("*.csv")
+    assert {p.stem: sum(1 for _ in p.open()) - 1 for p in logs} == {
+        name: phase["epochs"] for name, phase in cost["phases"].items()
+    }
     if method == "causal":  # the constant of shaping="constant", on the committed sample
         assert meta["phi_mean_data"] == "tests/data/hopper_sample.npz"
         obs = np.load(Path(__file__).parents[1] / "data" / "hopper_sample.npz")["obs"]

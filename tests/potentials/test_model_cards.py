@@ -36,6 +36,7 @@ def test_a_causal_card_carries_the_metadata_hashes_and_informativeness(tmp_path)
     assert front["metadata_sha256"] == entry.metadata_sha256
     assert front["license"] == "MIT"
     assert front["library_versions"] == NOT_RECORDED  # packaged before versions were kept
+    assert front["fit_cost"] == NOT_RECORDED  # and before costs were
     info = front["informativeness"]
     assert info["verdict"] == m.verdict and info["tightness"] == pytest.approx(
         m.stats.tightness, abs=1e-4
@@ -51,3 +52,17 @@ def test_cli_writes_a_card_per_checkpoint_without_data(tmp_path, capsys):
     front = _front(tmp_path / "cards" / ID / "trex.md")
     assert front["method"] == "trex" and front["informativeness"] == "no data"
     assert "model cards under" in capsys.readouterr().out
+
+
+def test_a_new_fits_card_gives_its_cost_in_hours(tmp_path):
+    reg = package_registry()
+    entry = reg.checkpoints[(ID, "trex")]
+    meta = json.loads(checkpoint_paths(entry.path)[1].read_text())
+    cpu = "Some CPU (x86_64, 2 CPUs)"
+    meta["metrics"]["cost"] = {"cpu_s": 5400.0, "wall_s": 7200.0, "cpu_hours": 1.5,
+                               "torch_threads": 1, "machine": cpu}  # fmt: skip
+    front = _front(write_card(tmp_path, meta, entry, None))
+    assert front["fit_cost"] == {
+        "cpu_hours": 1.5, "wall_hours": 2.0, "torch_threads": 1,
+        "machine": cpu,
+    }  # fmt: skip
