@@ -11,6 +11,9 @@
 # Then the rule, each refit against the registered one on the refit's data:
 #   python -m potentials.replacement ~/.cache/confounded-envs/refits/paper [--out FILE]
 #   python -m potentials.replacement ~/.cache/confounded-envs/refits/box --against ~/.cache/confounded-envs/refits/paper
+# and the winners into the package (a potential a benchmark run trained on is kept out;
+# see its docstring), after --dry-run:
+#   python -m potentials.install_refits ~/.cache/confounded-envs/refits/paper --dry-run
 set -euo pipefail
 ROOT=${REFITS_ROOT:-$HOME/.cache/confounded-envs/refits}
 THREE=(ConfoundedHopper-v5-mask2 ConfoundedWalker2d-v5-mask6 ConfoundedHalfCheetah-v5-mask1)

@@ -8,7 +8,9 @@
 - ``potentials.minari_io``: finding local / official Minari datasets and writing new ones;
   ``potentials.dataset_ids``: their names and versions.
 - ``potentials.replacement``: whether a refit replaces the registered checkpoint (sound on
-  95% of its data, better ranked away from falls; ``python -m potentials.replacement DIR``).
+  95% of its data, better ranked away from falls; ``python -m potentials.replacement DIR``);
+  ``potentials.install_refits``: the winners into the package, never a potential that a
+  benchmark run trained on while the run is unfinished.
 
 Nothing heavy is imported here (no torch, no stable-baselines3).
 """

@@ -25,7 +25,13 @@ from typing import Any
 from confounded_envs.argparsing import DefaultsHelpFormatter, OneLineErrorParser
 from confounded_envs.checkpoints import checkpoint_paths
 from confounded_envs.errors import run_cli
-from confounded_envs.registry import CheckpointEntry, Registry, load_registry, package_registry
+from confounded_envs.registry import (
+    PACKAGE_DIR,
+    CheckpointEntry,
+    Registry,
+    load_registry,
+    package_registry,
+)
 from potentials.evaluation_data import DATA_MODES, MAX_STATES, eval_data
 from potentials.hyperparams import argtype
 from potentials.informativeness import (
@@ -454,6 +460,13 @@ def _main(argv: Sequence[str] | None) -> int:
             write_card(args.cards, _metadata(entry), entry, m)
         print(f"wrote {len(measured)} model cards under {args.cards}")
     return 0
+
+
+def write_doc() -> int:
+    """Regenerate the checkout's ``docs/checkpoints.md`` (:data:`DOC_COMMAND`), as every
+    tool that changes a packaged checkpoint must."""
+    doc = PACKAGE_DIR.parent / "docs" / "checkpoints.md"
+    return main(["--data", "sample", "--out", str(doc)])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

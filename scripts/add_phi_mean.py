@@ -37,7 +37,7 @@ def main() -> None:
         rows.append(f"| `{env_id}` | {meta.phi_mean:.3f} | `{meta.phi_mean_data}` |")
     REGISTRY.write_text(text)
     package_registry.cache_clear()
-    checkpoint_report.main(["--data", "sample", "--out", str(ROOT / "docs" / "checkpoints.md")])
+    checkpoint_report.write_doc()
     print("| env | phi_mean | data |\n|---|---:|---|\n" + "\n".join(rows))
 
 

@@ -20,12 +20,10 @@ import argparse
 import os
 from pathlib import Path
 
-import yaml
-
 from confounded_envs.argparsing import positive_int
-from confounded_envs.checkpoints import sha256_file
 from confounded_envs.registry import PACKAGE_DIR, package_registry
 from potentials import checkpoint_report, fit
+from potentials.install_refits import write_package_registry
 from potentials.minari_io import dataset_id
 
 ROOT = PACKAGE_DIR.parent
@@ -134,25 +132,6 @@ def fit_one(
         raise SystemExit(f"potentials.fit failed (exit {rc}) for {env_id} {method}")
 
 
-def write_registry_section(registry: Path = ROOT / "registry.yaml") -> dict:
-    """Replace the ``checkpoints:`` section (the file's last) with what is in ``OUT``."""
-    entries: dict = {}
-    for weights in sorted(OUT.glob("*/*.safetensors")):
-        env_id, method = weights.parent.name, weights.stem
-        entries.setdefault(env_id, {})[method] = {
-            "path": str(weights.relative_to(PACKAGE_DIR)),
-            "sha256": sha256_file(weights),
-            "metadata_sha256": sha256_file(weights.with_suffix(".json")),
-        }
-    text = registry.read_text()
-    head = text[: text.index("\ncheckpoints:")]
-    body = (
-        yaml.safe_dump({"checkpoints": entries}, sort_keys=True) if entries else "checkpoints: {}\n"
-    )
-    registry.write_text(head + "\n" + body)
-    return entries
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", action="append", default=[], help="confounded ID (repeat)")
@@ -181,9 +160,9 @@ def main() -> None:
         for method in args.methods.split(","):
             fit_one(env_id, method, args.budget, args.threads, args.out, extra)
     if args.register:
-        write_registry_section()
+        write_package_registry()
         package_registry.cache_clear()
-        checkpoint_report.main(["--data", "sample", "--out", str(ROOT / "docs" / "checkpoints.md")])
+        checkpoint_report.write_doc()
 
 
 if __name__ == "__main__":

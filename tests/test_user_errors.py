@@ -66,6 +66,7 @@ USER_FACING = [
     "potentials/phi_mean.py",
     "potentials/dataset_ids.py",
     "potentials/replacement.py",
+    "potentials/install_refits.py",
     "potentials/transitions.py",
     "potentials/collect/__init__.py",
     "potentials/collect/__main__.py",
