@@ -18,7 +18,12 @@ two are measured on the same states:
 
 The refit replaces the incumbent only if it is at least the return-to-go on
 :data:`SOUND_SHARE` of the states **and** its Spearman away from falls is higher
-(:func:`decide`). This prints the table; it registers nothing
+(:func:`decide`). The first clause is for the potentials that claim to be upper bounds
+(:data:`UPPER_BOUNDS`: the causal fit). CQL's value is conservative by design, a lower
+bound where it works, so "at least the return-to-go" is not a property it claims (the
+packaged CQL checkpoints are at least the return-to-go on 15-67% of their states): a CQL
+refit is judged by the Spearman clause alone. Decided on 2026-12-18, before any refit
+ran. This prints the table; it registers nothing
 (``scripts/pretrain_potentials.py --register`` does, for the winners).
 
 Example:
@@ -48,6 +53,7 @@ from potentials.informativeness import informativeness
 
 __all__ = [
     "SOUND_SHARE",
+    "UPPER_BOUNDS",
     "Judged",
     "Choice",
     "judge",
@@ -60,7 +66,9 @@ __all__ = [
 
 PROG = "python -m potentials.replacement"
 SOUND_SHARE = 0.95
-"""a refit must be at least the return-to-go on this share of its data's states"""
+"""an upper bound's refit must be at least the return-to-go on this share of its data's states"""
+UPPER_BOUNDS = frozenset({"causal"})
+"""the methods whose potential claims to bound the return-to-go from above"""
 
 
 @dataclass(frozen=True)
@@ -108,17 +116,19 @@ def decide(incumbent: Judged | None, candidate: Judged, method: str = "causal") 
     if method in NOT_VALUES:
         return False, f"not judged: the rule needs a value, and {method}'s is {NOT_VALUES[method]}"
     pct = 100 * candidate.sound_share
-    if candidate.sound_share < SOUND_SHARE:
+    bound = method in UPPER_BOUNDS
+    if bound and candidate.sound_share < SOUND_SHARE:
         return False, f"the refit is at least the return-to-go on {pct:.1f}% of states, under 95%"
+    sound = f"sound on {pct:.1f}%" if bound else f"not an upper bound ({pct:.1f}% >= RTG)"
     if incumbent is None:
-        return True, f"sound on {pct:.1f}% of states; no incumbent to beat"
+        return True, f"{sound}; no incumbent to beat"
 
     def rho(j: Judged) -> float:
         return -math.inf if math.isnan(j.spearman_away) else j.spearman_away
 
     new, old = candidate.spearman_away, incumbent.spearman_away
     if rho(candidate) > rho(incumbent):
-        return True, f"sound on {pct:.1f}% and Spearman away from falls {new:.3f} > {old:.3f}"
+        return True, f"{sound} and Spearman away from falls {new:.3f} > {old:.3f}"
     return False, f"Spearman away from falls {new:.3f} is not above the incumbent's {old:.3f}"
 
 

@@ -39,6 +39,14 @@ def test_the_rule(registered, candidate, replace, why):
     assert got is replace and why in text
 
 
+def test_a_conservative_value_is_judged_by_its_ranking_alone():
+    got, why = decide(_j(0.5, 0.1), _j(0.2, 0.3), method="cql")
+    assert got is True and "not an upper bound (20.0% >= RTG)" in why and "0.300 > 0.100" in why
+    got, why = decide(_j(0.5, 0.3), _j(1.0, 0.2), method="cql")
+    assert got is False and "not above the incumbent's 0.300" in why
+    assert decide(_j(1.0, 0.1), _j(0.2, 0.3), method="causal")[0] is False  # a bound must be
+
+
 def test_a_potential_that_is_not_a_value_is_not_judged():
     got, why = decide(_j(0.1, 0.1), _j(1.0, 0.9), method="trex")
     assert got is False and "not judged" in why and "learned reward" in why
