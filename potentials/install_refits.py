@@ -41,12 +41,11 @@ from pathlib import Path
 
 import yaml
 
-from confounded_envs.argparsing import OneLineErrorParser, positive_int
+from confounded_envs.argparsing import OneLineErrorParser
 from confounded_envs.checkpoints import checkpoint_paths, load_checkpoint, sha256_file
 from confounded_envs.errors import run_cli
 from confounded_envs.registry import CONSTANT_SOURCE, PACKAGE_DIR, package_registry
-from potentials.evaluation_data import MAX_STATES
-from potentials.replacement import Choice, choose, table
+from potentials.replacement import Choice, add_judging_args, choose, emit, table
 
 __all__ = [
     "PRETRAINED",
@@ -180,9 +179,7 @@ def install(
 
 def build_parser() -> OneLineErrorParser:
     p = OneLineErrorParser(prog=PROG, description=__doc__.splitlines()[0])
-    p.add_argument("refits", type=Path, help="refit checkpoints: DIR/<env_id>/<method>")
-    p.add_argument("--data", choices=["auto", "minari", "sample"], default="auto")
-    p.add_argument("--max-states", type=positive_int, default=MAX_STATES)
+    add_judging_args(p)  # --out: the table and the outcome
     p.add_argument("--runs", type=Path, action="append", default=[], help="also look for runs here")
     p.add_argument(
         "--replace-used",
@@ -190,7 +187,6 @@ def build_parser() -> OneLineErrorParser:
         help="replace a potential that finished runs used (never one of an unfinished run)",
     )
     p.add_argument("--dry-run", action="store_true", help="say what would happen, write nothing")
-    p.add_argument("--out", type=Path, help="also write the table and the outcome here")
     return p
 
 
@@ -211,11 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             write_package_registry()
             package_registry.cache_clear()
             checkpoint_report.write_doc()
-        text = table(choices) + "\n\n" + "\n".join(f"- {line}" for line in lines or ["no winner"])
-        print(text)
-        if args.out:
-            args.out.write_text(text + "\n")
-        return 0
+        outcome = "\n".join(f"- {line}" for line in lines or ["no winner"])
+        return emit(table(choices) + "\n\n" + outcome, args.out)
 
     return run_cli(run, PROG)
 

@@ -61,6 +61,8 @@ __all__ = [
     "refits_in",
     "choose",
     "table",
+    "add_judging_args",
+    "emit",
     "main",
 ]
 
@@ -199,9 +201,25 @@ def table(choices: list[Choice]) -> str:
     return "\n".join(lines)
 
 
+def add_judging_args(p: OneLineErrorParser) -> None:
+    """The flags of every tool that judges refits: the refits, their data, ``--out``."""
+    p.add_argument("refits", type=Path, help="refit checkpoints: DIR/<env_id>/<method>")
+    p.add_argument("--data", choices=["auto", "minari", "sample"], default="auto")
+    p.add_argument("--max-states", type=positive_int, default=MAX_STATES)
+    p.add_argument("--out", type=Path, help="also write the table here")
+
+
+def emit(text: str, out: Path | None) -> int:
+    """Print ``text``, and write it to ``out`` when given; exit status 0."""
+    print(text)
+    if out:
+        out.write_text(text + "\n")
+    return 0
+
+
 def build_parser() -> OneLineErrorParser:
     p = OneLineErrorParser(prog=PROG, description=__doc__.splitlines()[0])
-    p.add_argument("refits", type=Path, help="refit checkpoints: DIR/<env_id>/<method>")
+    add_judging_args(p)
     against = p.add_mutually_exclusive_group()
     against.add_argument(
         "--registry", type=Path, help="the incumbents' registry (default: the package's)"
@@ -209,9 +227,6 @@ def build_parser() -> OneLineErrorParser:
     against.add_argument(
         "--against", type=Path, metavar="DIR2", help="the incumbents: the refits in DIR2"
     )
-    p.add_argument("--data", choices=["auto", "minari", "sample"], default="auto")
-    p.add_argument("--max-states", type=positive_int, default=MAX_STATES)
-    p.add_argument("--out", type=Path, help="also write the table here")
     return p
 
 
@@ -224,11 +239,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             reg = load_registry(args.registry) if args.registry else package_registry()
             incumbents = reg.checkpoints
-        text = table(choose(args.refits, incumbents, args.data, args.max_states))
-        print(text)
-        if args.out:
-            args.out.write_text(text + "\n")
-        return 0
+        return emit(table(choose(args.refits, incumbents, args.data, args.max_states)), args.out)
 
     return run_cli(run, PROG)
 
