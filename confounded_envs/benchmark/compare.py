@@ -31,6 +31,7 @@ import pandas as pd
 from numpy.typing import ArrayLike
 
 from confounded_envs.benchmark.config import SummaryOptions, order_methods
+from confounded_envs.errors import UserError
 
 __all__ = [
     "COMPARED",
@@ -106,8 +107,13 @@ def permutation_test(
     n_random: int = MC_SPLITS,
     seed: int = 0,
 ) -> Permutation:
-    """The permutation test of ``mean(a) - mean(b)`` (see the module docstring)."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    """The permutation test of ``mean(a) - mean(b)`` (see the module docstring).
+
+    Raises:
+        UserError: a value is NaN or infinite (every comparison with it is False, which
+            would read as p = 0: a false effect).
+    """
+    a, b = _finite(a, "a"), _finite(b, "b")
     pooled = np.concatenate([a, b])
     n, k, total = len(pooled), len(a), float(pooled.sum())
     exact = n_splits(len(a), len(b)) <= max_exact
@@ -130,6 +136,17 @@ def permutation_test(
     # Monte Carlo: the observed split counts as one of the splits (a valid p, never 0).
     mc = [(c + 1) / (scored + 1) for c in (hi, lo, two)]
     return Permutation(mc[0], mc[1], mc[2], False, scored)
+
+
+def _finite(x: ArrayLike, name: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=np.float64)
+    bad = int((~np.isfinite(arr)).sum())
+    if bad:
+        raise UserError(
+            f"permutation test: {bad} of the {arr.size} values of {name} are NaN or infinite; "
+            "a seed's metric must be finite (check its eval.csv)"
+        )
+    return arr
 
 
 def bootstrap_diff_ci(

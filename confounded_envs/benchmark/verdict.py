@@ -4,13 +4,17 @@ family, and their markdown (shown first by ``summarize --plan``).
 At each look the primary comparison's exact (or Monte Carlo) permutation p of the
 difference of means is compared with the look's nominal level, the O'Brien-Fleming
 boundary ``z_k`` turned into ``1 - Phi(z_k)`` (twice that two-sided). The verdicts:
-"stop: effect", "stop: futility/no effect" (only with a futility rule), "continue to
-stage k", "final: significant", "final: not significant". The secondary family is
-tested at the look the plan stopped at (or has reached), with Holm's adjustment.
+"stop: effect", "stop: futility (significantly worse)" (futility ``opposite``: the
+primary crossed the boundary the other way), "stop: futility/no effect" (futility
+``p_above``), "continue to stage k", "final: significant", "final: not significant".
+The secondary family is tested at the look the plan stopped at (or, labelled interim,
+at the look it has reached). A Monte Carlo p within :data:`MC_CLOSE` of its standard
+errors from the level is flagged: there the random splits decide the look.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,7 +34,10 @@ from confounded_envs.benchmark.sequential import boundaries, nominal_level
 from confounded_envs.benchmark.stats import seed_stats
 from confounded_envs.errors import UserError
 
-__all__ = ["Look", "PlanResult", "apply_plan", "plan_markdown", "seeds_text"]
+__all__ = ["MC_CLOSE", "Look", "PlanResult", "apply_plan", "plan_markdown", "seeds_text"]
+
+MC_CLOSE = 3.0
+"""a Monte Carlo p within this many of its standard errors from the level is flagged"""
 
 _OPPOSITE = {"greater": "less", "less": "greater"}
 
@@ -51,6 +58,20 @@ class Look:
     p: float
     exact: bool
     verdict: str
+    splits: int = 0
+    """splits scored (all of them when exact; the Monte Carlo draws otherwise)"""
+
+    @property
+    def mc_se(self) -> float:
+        """The Monte Carlo standard error of ``p`` (0 when exact)."""
+        if self.exact or not self.splits:
+            return 0.0
+        return math.sqrt(self.p * (1 - self.p) / self.splits)
+
+    @property
+    def decided_by_draw(self) -> bool:
+        """A Monte Carlo p so close to the level that another draw could flip the look."""
+        return not self.exact and abs(self.p - self.nominal) <= MC_CLOSE * self.mc_se
 
 
 @dataclass
@@ -79,7 +100,7 @@ def _verdict(plan: Plan, k: int, p: float, p_opposite: float, nominal: float) ->
     if last:
         return "final: not significant"
     if plan.futility == "opposite" and p_opposite <= nominal:
-        return "stop: futility/no effect"
+        return "stop: futility (significantly worse)"
     if isinstance(plan.futility, float) and p > plan.futility:
         return "stop: futility/no effect"
     return f"continue to stage {k + 2}"
@@ -97,6 +118,7 @@ def _look(plan: Plan, per_seed: pd.DataFrame, k: int, z: float, opts: SummaryOpt
     return Look(
         k + 1, len(a), len(b), float(plan.information()[k]), float(z), nominal,
         float(a.mean() - b.mean()), lo, hi, p, perm.exact, _verdict(plan, k, p, p_opp, nominal),
+        perm.n_splits,
     )  # fmt: skip
 
 
@@ -176,7 +198,7 @@ def _looks_md(result: PlanResult) -> str:
               "Difference [CI]", "Permutation p", "Verdict"]  # fmt: skip
     rows = []
     for lk in result.looks:
-        how = "exact" if lk.exact else "MC"
+        how = "exact" if lk.exact else f"MC, {lk.splits:,} splits, SE {lk.mc_se:.4f}"
         rows.append(
             [str(lk.stage), f"{lk.n_arm} vs {lk.n_other}", f"{lk.information:.2f}",
              f"{lk.boundary:.3f}", f"{lk.nominal:.4f}", _diff_cell(lk.diff, lk.diff_lo, lk.diff_hi),
@@ -199,10 +221,19 @@ def _secondary_md(result: PlanResult) -> str:
     ]  # fmt: skip
     header = ["Comparison", "Metric", "Alternative", "Seeds", "Difference [CI]",
               "Permutation p", "Holm p", "Result"]  # fmt: skip
+    look = len(result.looks)
+    interim = result.verdict.startswith("continue")
+    title = f"Secondary family, at look {look}" + (" (interim)" if interim else "")
+    note = (
+        " **Interim:** the plan reports this family at the look it stops at; these rows are "
+        "not the plan's result."
+        if interim
+        else ""
+    )
     return (
-        f"### Secondary family, at look {len(result.looks)}\n\nIn the plan's order; Holm's "
-        f"adjustment over the family, significant where the adjusted p <= "
-        f"{plan.secondary_alpha:g}.\n\n" + md_table(header, rows)
+        f"### {title}\n\nIn the plan's order (Holm's adjustment does not depend on it); "
+        f"significant where the adjusted p <= {plan.secondary_alpha:g}.{note}\n\n"
+        + md_table(header, rows)
     )
 
 
@@ -228,6 +259,13 @@ def plan_markdown(result: PlanResult, opts: SummaryOptions) -> str:
         f"(1 - Phi(z), twice that two-sided); {pct}% bootstrap CI of the difference."
     )
     verdict = f"**Verdict of the plan: {result.verdict}.**"
+    close = [lk.stage for lk in result.looks if lk.decided_by_draw]
+    if close:
+        verdict += (
+            f" Look {', '.join(map(str, close))}: the Monte Carlo p is within {MC_CLOSE:g} "
+            "standard errors of its level, so the random splits (seeded) decide it; read "
+            "it as on the boundary."
+        )
     if result.waiting:
         nxt = len(result.looks) + 1
         verdict += f" Stage {nxt} still lacks: {'; '.join(result.waiting)}."

@@ -22,6 +22,7 @@ from confounded_envs.benchmark.compare import (
 from confounded_envs.benchmark.plots import profile_shares
 from confounded_envs.benchmark.stats import curve_best, final_window, seed_stats
 from confounded_envs.benchmark.summarize import SummaryOptions, load_evals, summarize
+from confounded_envs.errors import UserError
 
 HOP = "ConfoundedHopper-v5-mask2"
 
@@ -85,6 +86,13 @@ def test_permutation_beyond_the_exact_limit_is_monte_carlo():
     # (1 + hits) / (1 + n): never 0, even when no random split reaches the observed.
     far = permutation_test(np.arange(20.0) + 100, np.arange(20.0), n_random=1000)
     assert far.p_greater == pytest.approx(1 / 1001)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_metric_is_refused_not_read_as_p_zero(bad):
+    # NaN compares False with everything: counted, it would give p = 0, a false effect.
+    with pytest.raises(UserError, match=r"1 of the 3 values of b are NaN or infinite"):
+        permutation_test([1.0, 2.0, 3.0], [1.0, bad, 2.0])
 
 
 def test_welch_against_the_hand_formula():

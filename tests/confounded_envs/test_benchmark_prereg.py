@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import textwrap
 
 import pytest
@@ -11,6 +12,7 @@ from confounded_envs.benchmark import ResultWriter
 from confounded_envs.benchmark.cli import main
 from confounded_envs.benchmark.prereg import load_plan, seed_list
 from confounded_envs.benchmark.summarize import SummaryOptions, summarize
+from confounded_envs.benchmark.verdict import Look
 from confounded_envs.errors import UserError
 
 HOP = "ConfoundedHopper-v5-mask2"
@@ -117,6 +119,7 @@ def test_stage_one_continues_and_says_what_stage_two_lacks(tmp_path):
     assert s.plan.verdict == "continue to stage 2"
     assert s.plan.waiting == ["none: seeds 6-11 have no runs", "causal: seeds 6-11 have no runs"]
     assert "Stage 2 still lacks: none: seeds 6-11 have no runs" in s.markdown
+    assert not s.plan.looks[0].decided_by_draw  # exact: no Monte Carlo error
     # Stage 2 arrives, below and above everything: still one swap, now 2 of C(24, 12) =
     # 2,704,156 splits, past the exact limit, so Monte Carlo: p = (1 + hits) / 200,001.
     _runs(runs, "none", range(10, 16), first_seed=6)
@@ -126,6 +129,33 @@ def test_stage_one_continues_and_says_what_stage_two_lacks(tmp_path):
     final = s2.plan.looks[1]
     assert final.boundary == pytest.approx(1.969, abs=1e-3) and not final.exact
     assert final.p < 5 / 200_001
+    assert final.splits == 200_000 and final.mc_se == pytest.approx(
+        (final.p * (1 - final.p) / 200_000) ** 0.5
+    )
+    assert "MC, 200,000 splits, SE " in s2.markdown and not final.decided_by_draw
+
+
+def test_a_monte_carlo_p_near_its_level_is_flagged_as_decided_by_the_draw():
+    near = Look(2, 20, 20, 1.0, 1.662, 0.0482, 1.0, 0.0, 2.0, 0.0490, False, "x", 200_000)
+    assert near.mc_se == pytest.approx((0.049 * 0.951 / 200_000) ** 0.5)  # 0.00048
+    assert near.decided_by_draw  # 0.0008 from the level: under 3 SE
+    assert not dataclasses.replace(near, p=0.0510).decided_by_draw  # 5.8 SE away
+    assert not dataclasses.replace(near, exact=True).decided_by_draw
+
+
+def test_secondaries_at_a_look_that_continues_are_labelled_interim(tmp_path):
+    runs = tmp_path / "runs"
+    _runs(runs, "none", [21, 22, 23, 24, 25, 27])
+    _runs(runs, "causal", [26, 28, 29, 30, 31, 32])
+    _runs(runs, "trex", [26, 28, 29, 30, 31, 32])
+    body = TWO_STAGES.replace(
+        "arms: {none: 12, causal: 12}", "arms: {none: 12, causal: 12, trex: 6}"
+    ).replace("- {none: 6, causal: 6}", "- {none: 6, causal: 6, trex: 6}")
+    body += "    secondary: {alpha: 0.05, comparisons: [trex - none]}\n"
+    s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, body))
+    assert s.plan.verdict == "continue to stage 2"
+    assert "### Secondary family, at look 1 (interim)" in s.markdown
+    assert "these rows are not the plan's result" in s.markdown
 
 
 def test_futility_rules_stop_at_the_interim_look(tmp_path):
@@ -135,7 +165,7 @@ def test_futility_rules_stop_at_the_interim_look(tmp_path):
     opposite = TWO_STAGES + "      futility: opposite\n"
     s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, opposite))
     assert s.plan.looks[0].p == pytest.approx(1.0)
-    assert s.plan.verdict == "stop: futility/no effect"
+    assert s.plan.verdict == "stop: futility (significantly worse)"
     above = TWO_STAGES + "      futility: {p_above: 0.5}\n"
     s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, above, "above.yaml"))
     assert s.plan.verdict == "stop: futility/no effect"
