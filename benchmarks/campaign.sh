@@ -8,7 +8,9 @@
 # reference scores, docs/results.md) are left to the session, which commits; the one
 # exception is the v1 samples, which the refits need (see below).
 #   1. evidence (issue 20): stage 1, its verdict (verdict_stage1.md), stage 2 only on
-#      "continue"
+#      "continue", then the plan's final verdict (verdict_final.md). A verdict that fails
+#      (summarize exits non-zero) does not hold up the phases after the evidence: they
+#      go on, and the next start retries the evidence's verdict and stage 2 first.
 #   2. the datasets' v1 remake (issue 21 item 4), two lanes, then the v1 samples
 #   3. the refits (issue 21 item 5): paper-rule and box causal side by side, then CQL
 #   4. lane a: SAC references Walker2d, Ant (issue 22 item 4);
@@ -32,13 +34,14 @@ phase() {  # phase NAME COMMAND...: run unless done; mark done on success
   local name=$1; shift
   if [ -e "$DONE/$name" ]; then echo "[campaign] $name: done before"; return; fi
   echo "[campaign] $name: start $(date -u +%FT%TZ)"
-  "$@"
+  # explicit: under `phase ... || ...` bash ignores set -e inside the function
+  if ! "$@"; then echo "[campaign] $name: FAILED $(date -u +%FT%TZ)" >&2; return 1; fi
   date -u +%FT%TZ > "$DONE/$name"
   echo "[campaign] $name: done $(date -u +%FT%TZ)"
 }
-verdict() {
+verdict() {  # verdict FILE: the plan applied to the runs on disk
   python -m confounded_envs.benchmark summarize "$CACHE/hopper_mask2" \
-    --plan docs/results/plan_hopper_mask2.yaml > "$CACHE/hopper_mask2/verdict_stage1.md"
+    --plan docs/results/plan_hopper_mask2.yaml > "$CACHE/hopper_mask2/$1"
 }
 stage2() {
   local v=$CACHE/hopper_mask2/verdict_stage1.md
@@ -68,8 +71,12 @@ lanes() {
         WORKERS=1 bash benchmarks/recurrent_hopper_mask2.sh >> '$CACHE/recurrent.log' 2>&1"
 }
 phase evidence_stage1 bash -c "bash benchmarks/hopper_mask2.sh 1 >> '$CACHE/hopper_mask2/stage1.log' 2>&1"
-phase evidence_verdict verdict
-phase evidence_stage2 stage2
+evidence_after_stage1() {  # chained: set -e does not hold under the `||` below
+  phase evidence_verdict verdict verdict_stage1.md &&
+    phase evidence_stage2 stage2 &&
+    phase evidence_final_verdict verdict verdict_final.md
+}
+evidence_after_stage1 || echo "[campaign] the evidence's verdict or stage 2 failed (above): on with the datasets" >&2
 phase remake_datasets bash benchmarks/remake_datasets.sh both
 # Not a phase: it writes tests/data/*_sample_v1.npz into the work tree, which a new
 # session's checkout lacks until they are committed; seeded, so rewritten identically.

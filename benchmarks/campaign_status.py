@@ -21,6 +21,7 @@ PHASES = (
     "evidence_stage1",
     "evidence_verdict",
     "evidence_stage2",
+    "evidence_final_verdict",
     "remake_datasets",
     "refits",
     "refs_and_recurrent",
