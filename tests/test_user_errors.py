@@ -51,6 +51,7 @@ USER_FACING = [
     "confounded_envs/benchmark/executors.py",
     "confounded_envs/benchmark/plan.py",
     "confounded_envs/benchmark/prereg.py",
+    "confounded_envs/benchmark/protocol.py",
     "confounded_envs/benchmark/results.py",
     "confounded_envs/benchmark/summarize.py",
     "potentials/__init__.py",

@@ -148,11 +148,20 @@ def load_evals(run_dirs: str | Path | Sequence[str | Path]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def _apply_plan(plan: str | Path | Plan, evals: pd.DataFrame, opts: SummaryOptions) -> Any:
+def _apply_plan(
+    plan: str | Path | Plan, evals: pd.DataFrame, opts: SummaryOptions, roots: list[Path]
+) -> Any:
     """The plan's result and options cut at its budget (unless --max-steps says otherwise)."""
+    from confounded_envs.benchmark.protocol import protocol_problems
     from confounded_envs.benchmark.verdict import apply_plan
 
     plan = plan if isinstance(plan, Plan) else load_plan(plan)
+    problems = protocol_problems(plan, roots)
+    if problems:
+        raise UserError(
+            f"{plan.path}: the runs were not all made with one protocol: {'; '.join(problems)}. "
+            "Rerun the odd ones with the plan's command, or pass only the tree that holds it"
+        )
     result = apply_plan(plan, evals, opts)
     if opts.max_steps is None:
         opts = replace(opts, max_steps=plan.budget_steps)
@@ -192,7 +201,7 @@ def summarize(
     evals = load_evals(roots)
     result = None
     if plan is not None:
-        result, opts = _apply_plan(plan, evals, opts)
+        result, opts = _apply_plan(plan, evals, opts, [Path(r) for r in roots])
     out = Path(out or roots[0])
     out.mkdir(parents=True, exist_ok=True)
     if opts.max_steps is not None:

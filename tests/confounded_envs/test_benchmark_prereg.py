@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import textwrap
 
 import pytest
@@ -234,3 +235,63 @@ def test_design_stages_must_add_up_to_the_arms(tmp_path):
     assert plan.stages[0] == {"none": tuple(range(6)), "causal": tuple(range(6))}
     assert plan.information().tolist() == pytest.approx([0.5, 1.0])
     assert seed_list([0, 1, 2, 5, 7, 8]) == "0-2, 5, 7, 8"
+
+
+def _config(root, method, seed, **changes):
+    env = "Hopper-v5" if method == "full" else HOP
+    config = {"engine": "batched", "engine_applied": {"precision_applied": "fp32"},
+              "sac": {"batch_size": 512, "policy_frequency": 2}, "eval_every": 100,
+              "eval_episodes": 2, "frame_stack": 4, "max_episode_steps": None,
+              "method": method}  # fmt: skip
+    config.update(changes)
+    (root / env / method / f"seed{seed}" / "config.json").write_text(json.dumps(config))
+
+
+def test_runs_made_with_another_protocol_are_refused(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    _runs(runs, "none", [10, 20, 30])
+    _runs(runs, "causal", [40, 50, 60])
+    _runs(runs, "trex", [40, 50, 60])
+    plan = _plan(tmp_path, ONE_LOOK)
+    for method in ("none", "causal", "trex"):
+        for seed in range(3):
+            _config(runs, method, seed, beta=0.1 if method != "none" else None)  # arms differ
+    summarize(runs, opts=OPTS, plots=False, plan=plan)  # one protocol: accepted
+    _config(runs, "causal", 1, engine="sb3")
+    _config(runs, "trex", 2, eval_episodes=5)
+    with pytest.raises(UserError) as e:
+        summarize(runs, opts=OPTS, plots=False, plan=plan)
+    msg = str(e.value)
+    assert 'engine differs between the runs: "batched" in ' in msg and '"sb3" in ' in msg
+    assert "causal/seed1" in msg and "eval_episodes differs" in msg
+    assert main(["summarize", str(runs), "--plan", str(plan), "--no-plots"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_an_arm_with_its_own_engine_is_its_own_learner_but_shares_the_evaluation(tmp_path):
+    from confounded_envs.benchmark.prereg import load_plan
+    from confounded_envs.benchmark.protocol import protocol_problems
+
+    runs = tmp_path / "runs"
+    _runs(runs, "none", [10, 20, 30])
+    _runs(runs, "recurrent", [40, 50, 60])
+    body = ONE_LOOK.split("    secondary:")[0].replace(
+        "{none: 3, causal: 3, trex: 3}", "{none: 3, recurrent: 3}"
+    )
+    body = body.replace("causal - none", "recurrent - none") + "    eval_episodes: 2\n"
+    plan = load_plan(_plan(tmp_path, body))
+    for seed in range(3):
+        _config(runs, "none", seed)
+        _config(runs, "recurrent", seed, engine="recurrent", sac={"seq_len": 50})
+    assert protocol_problems(plan, [runs]) == []
+    _config(runs, "recurrent", 2, engine="recurrent", sac={"seq_len": 20})
+    _config(runs, "none", 0, eval_episodes=10)
+    problems = sorted(protocol_problems(plan, [runs]))
+    assert len(problems) == 2 and "sac differs between the runs of the recurrent arm" in problems[1]
+    assert "eval_episodes differs between the runs: 10 in" in problems[0]
+    for seed in range(3):
+        _config(runs, "none", seed, eval_episodes=10)
+        _config(runs, "recurrent", seed, engine="recurrent", sac={"seq_len": 50}, eval_episodes=10)
+    assert protocol_problems(plan, [runs]) == [
+        f"eval_episodes is 10 in the runs ({runs / HOP / 'none' / 'seed0'}), 2 in the plan"
+    ]
