@@ -13,6 +13,7 @@
 #      go on, and the next start retries the evidence's verdict and stage 2 first.
 #   2. the datasets' v1 remake (issue 21 item 4), two lanes, then the v1 samples
 #   3. the refits (issue 21 item 5): paper-rule and box causal side by side, then CQL
+#      (a failure in 2 or 3 lets 4 go on; the next start retries them first)
 #   4. lane a: SAC references Walker2d, Ant (issue 22 item 4);
 #      lane b: SAC reference HalfCheetah, then recurrent SAC (issue 23 item 5)
 set -euo pipefail
@@ -76,11 +77,21 @@ evidence_after_stage1() {  # chained: set -e does not hold under the `||` below
     phase evidence_stage2 stage2 &&
     phase evidence_final_verdict verdict verdict_final.md
 }
-evidence_after_stage1 || echo "[campaign] the evidence's verdict or stage 2 failed (above): on with the datasets" >&2
-phase remake_datasets bash benchmarks/remake_datasets.sh both
-# Not a phase: it writes tests/data/*_sample_v1.npz into the work tree, which a new
-# session's checkout lacks until they are committed; seeded, so rewritten identically.
-bash benchmarks/remake_datasets.sh samples
-phase refits refits
+failed=0
+evidence_after_stage1 || { failed=1; echo "[campaign] the evidence's verdict or stage 2 failed (above): on with the datasets" >&2; }
+datasets_and_refits() {  # chained, as above; the refits need the datasets and samples
+  phase remake_datasets bash benchmarks/remake_datasets.sh both &&
+    # Not a phase: it writes tests/data/*_sample_v1.npz into the work tree, which a new
+    # session's checkout lacks until they are committed; seeded, so rewritten identically.
+    bash benchmarks/remake_datasets.sh samples &&
+    phase refits refits
+}
+# The references and recurrent SAC need neither: a failed remake (a task short of its
+# target at its cap) or refit must not leave the cores idle until a session fixes it.
+datasets_and_refits || { failed=1; echo "[campaign] the datasets or refits failed (above): on with the references" >&2; }
 phase refs_and_recurrent lanes
+if [ $failed = 1 ]; then
+  echo "[campaign] ended $(date -u +%FT%TZ) with failures (above): fix them and start it again" >&2
+  exit 1
+fi
 echo "[campaign] all phases done $(date -u +%FT%TZ)"

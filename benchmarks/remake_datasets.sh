@@ -21,13 +21,15 @@ export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 LOGS=${REMAKE_LOGS:-$HOME/.cache/confounded-envs/remake}
 mkdir -p "$LOGS"
 # Hopper and Walker2d first: the item 5 refits start with their causal potentials.
-lane() { for t in "$@"; do
+# A task that fails (e.g. its cap reached before its target) does not stop its lane: the
+# next task runs, so the core stays busy; the lane fails at its end.
+lane() { local rc=0; for t in "$@"; do
   local cap="STEPS_${t%%-*}" extra=()
   [ -n "${!cap:-}" ] && extra=(--steps "${!cap}")
   echo "=== $t $(date -u +%FT%TZ) ${extra[*]}" >> "$LOGS/$t.log"
   python -m potentials.collect --task "$t" --threads 1 --no-progress "${extra[@]}" \
-    >> "$LOGS/$t.log" 2>&1
-done; }
+    >> "$LOGS/$t.log" 2>&1 || { rc=$?; echo "=== $t FAILED (exit $rc)" >> "$LOGS/$t.log"; }
+done; return $rc; }
 case ${1:-both} in
   a) lane Hopper-v5 HalfCheetah-v5 ;;
   b) lane Walker2d-v5 Ant-v5 ;;
