@@ -11,6 +11,8 @@
 # Then the rule, each refit against the registered one on the refit's data:
 #   python -m potentials.replacement ~/.cache/confounded-envs/refits/paper [--out FILE]
 #   python -m potentials.replacement ~/.cache/confounded-envs/refits/box --against ~/.cache/confounded-envs/refits/paper
+# the curves, early stops and costs (issue 21: "show the curve"):
+#   python benchmarks/fit_curves.py ~/.cache/confounded-envs/refits/paper --out docs/results/refits/paper
 # and the winners into the package (a potential a benchmark run trained on is kept out;
 # see its docstring), after --dry-run:
 #   python -m potentials.install_refits ~/.cache/confounded-envs/refits/paper --dry-run

@@ -52,6 +52,7 @@ __all__ = [
     "data_weight",
     "propensity",
     "plateaued",
+    "bound_in_reward_units",
 ]
 
 
@@ -383,6 +384,19 @@ def _batch_inputs(
     return fresh
 
 
+def bound_in_reward_units(
+    mean_value: float, reward_scale: tuple[float, float], gamma: float
+) -> float:
+    """Phase 2's logged ``mean_value`` (normalised) in the data's reward units:
+    ``std * v + mean / (1 - gamma)`` with ``reward_scale = (mean, std)``.
+
+        >>> bound_in_reward_units(2.0, (1.0, 3.0), 0.5)
+        8.0
+    """
+    mean, std = reward_scale
+    return std * mean_value + mean / (1 - gamma)
+
+
 def plateaued(
     history: list[dict[str, float]], cfg: CausalConfig, reward_scale: tuple[float, float]
 ) -> bool:
@@ -401,8 +415,10 @@ def plateaued(
     w = cfg.stop_window
     if cfg.stop_tolerance <= 0 or len(history) <= w:
         return False
-    mean, std = reward_scale
-    old, new = (std * history[i]["mean_value"] + mean / (1 - cfg.gamma) for i in (-1 - w, -1))
+    old, new = (
+        bound_in_reward_units(history[i]["mean_value"], reward_scale, cfg.gamma)
+        for i in (-1 - w, -1)
+    )
     return abs(new - old) <= cfg.stop_tolerance * abs(old)  # NaN: False, training goes on
 
 
