@@ -64,7 +64,8 @@ both() {  # both COMMAND-A COMMAND-B: run them at once; fail if either fails, af
 refits() {
   both "bash benchmarks/refits.sh causal >> '$CACHE/refits_causal.log' 2>&1" \
        "bash benchmarks/refits.sh box >> '$CACHE/refits_box.log' 2>&1"
-  bash benchmarks/refits.sh cql >> "$CACHE/refits_cql.log" 2>&1
+  both "bash benchmarks/refits.sh cql 1/2 >> '$CACHE/refits_cql.log' 2>&1" \
+       "bash benchmarks/refits.sh cql 2/2 >> '$CACHE/refits_cql_2.log' 2>&1"
 }
 lanes() {
   both "bash benchmarks/reference_runs.sh Walker2d-v5 Ant-v5 >> '$CACHE/refs_a.log' 2>&1" \

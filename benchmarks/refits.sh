@@ -7,6 +7,7 @@
 #   bash benchmarks/refits.sh causal     # the three causal refits, the paper's rule for p
 #   bash benchmarks/refits.sh box        # the same three with --propensity box (item 2)
 #   bash benchmarks/refits.sh cql        # CQL at the small budget, all 16 MuJoCo IDs
+#   bash benchmarks/refits.sh cql 1/2    # ... the 1st of 2 parts of them (one a core)
 # One fit a process, one thread: run two of these commands at once on two cores.
 # Then the rule, each refit against the registered one on the refit's data:
 #   python -m potentials.replacement ~/.cache/confounded-envs/refits/paper [--out FILE]
@@ -26,7 +27,14 @@ case ${1:?give causal, box or cql} in
   box)    mapfile -t E < <(envs "${THREE[@]}")
           python scripts/pretrain_potentials.py --budget refit --methods causal --propensity box \
             --out "$ROOT/box" "${E[@]}" ;;
-  cql)    mapfile -t E < <(python -c "import confounded_envs as c; [print(f'--env\n{i}') for i in c.ENV_IDS if 'Adroit' not in i]")
+  cql)    part=${2:-1/1}  # K/N: every N-th ID from the K-th, so two parts share the work
+          [[ $part =~ ^[1-9][0-9]*/[1-9][0-9]*$ ]] && (( ${part%/*} <= ${part#*/} )) ||
+            { echo "give the part as K/N with 1 <= K <= N, e.g. 1/2 (got '$part')" >&2; exit 2; }
+          mapfile -t E < <(python -c "
+import confounded_envs as c
+k, n = map(int, '$part'.split('/'))
+ids = [i for i in c.ENV_IDS if 'Adroit' not in i]
+[print(f'--env\n{i}') for i in ids[k - 1 :: n]]")
           python scripts/pretrain_potentials.py --budget refit --methods cql --out "$ROOT/paper" "${E[@]}" ;;
   *) echo "give causal, box or cql" >&2; exit 2 ;;
 esac
