@@ -5,8 +5,8 @@
 # Resumable: rerun the same command; a finished task's datasets are kept, a killed one
 # continues from its last checkpoint (~/.cache/confounded-envs/collect/<task>-v1/).
 #   bash benchmarks/remake_datasets.sh          # both lanes, one core each
-#   bash benchmarks/remake_datasets.sh a        # lane a only: Hopper, then HalfCheetah
-#   bash benchmarks/remake_datasets.sh b        # lane b only: Walker2d, then Ant
+#   bash benchmarks/remake_datasets.sh a        # lane a only: Hopper, then Ant
+#   bash benchmarks/remake_datasets.sh b        # lane b only: Walker2d, then HalfCheetah
 # Then, once all four are done, the committed samples (tests/data/<task>_sample_v1.npz,
 # seeded, so remade identically from the same datasets; the refits' phi_mean and
 # informativeness are measured on them), and the table in docs/datasets.md too:
@@ -14,13 +14,15 @@
 #   bash benchmarks/remake_datasets.sh finish      # the table, then the samples
 # Logs: $LOGS/<task>.log (default ~/.cache/confounded-envs/remake). A task that stops at
 # its step cap ("did not reach its target") continues with a larger cap, e.g.
-#   STEPS_Ant=800000 bash benchmarks/remake_datasets.sh b
+#   STEPS_Ant=800000 bash benchmarks/remake_datasets.sh a
 set -euo pipefail
 cd "$(dirname "$0")/.."   # finish writes docs/datasets.md and tests/data/ of this checkout
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 LOGS=${REMAKE_LOGS:-$HOME/.cache/confounded-envs/remake}
 mkdir -p "$LOGS"
-# Hopper and Walker2d first: the item 5 refits start with their causal potentials.
+# Hopper and Walker2d first: the item 5 refits start with their causal potentials. The
+# lanes' step caps are 800k and 900k (Hopper 300k + Ant 500k; Walker2d 500k +
+# HalfCheetah 400k), so that neither core waits long for the other.
 # A task that fails (e.g. its cap reached before its target) does not stop its lane: the
 # next task runs, so the core stays busy; the lane fails at its end.
 lane() { local rc=0; for t in "$@"; do
@@ -31,9 +33,9 @@ lane() { local rc=0; for t in "$@"; do
     >> "$LOGS/$t.log" 2>&1 || { rc=$?; echo "=== $t FAILED (exit $rc)" >> "$LOGS/$t.log"; }
 done; return $rc; }
 case ${1:-both} in
-  a) lane Hopper-v5 HalfCheetah-v5 ;;
-  b) lane Walker2d-v5 Ant-v5 ;;
-  both) lane Hopper-v5 HalfCheetah-v5 & a=$!; lane Walker2d-v5 Ant-v5 & b=$!
+  a) lane Hopper-v5 Ant-v5 ;;
+  b) lane Walker2d-v5 HalfCheetah-v5 ;;
+  both) lane Hopper-v5 Ant-v5 & a=$!; lane Walker2d-v5 HalfCheetah-v5 & b=$!
         rc=0; wait $a || rc=$?; wait $b || rc=$?; exit $rc ;;  # both end; either fails it
   samples|finish)
     [ "$1" = finish ] && python -m potentials.collect --report --doc docs/datasets.md
