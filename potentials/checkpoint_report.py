@@ -376,11 +376,19 @@ of states whose potential is at least the discounted return-to-go should be clos
 100% (it is an upper bound); for CQL (a conservative value) and T-REX (a learned
 reward, not a value) the share is reported but has no target.
 
+**Refits** (issue 21; `benchmarks/refits.sh`: the paper's causal budget on the v1
+datasets, CQL at 10 epochs) replace a checkpoint here only by the rule of
+`python -m potentials.replacement` (an upper bound at least the return-to-go on 95% of
+the refit's states, and a higher Spearman away from falls; CQL by the Spearman clause
+alone), and are installed by `python -m potentials.install_refits DIR`, which keeps out
+any potential that an unfinished benchmark run trained on. Their curves, early stops and
+CPU-hours: `benchmarks/fit_curves.py DIR`.
+
 Model cards (markdown with YAML front matter: env, method, datasets, hyperparameters,
-hashes, license, the fit's library versions, informativeness) are written by
+hashes, license, the fit's library versions and cost, informativeness) are written by
 `python -m potentials.checkpoint_report --data sample --cards DIR`, one per checkpoint.
-Checkpoints made before library versions were recorded (all packaged ones, until they
-are refitted) say "not recorded".
+Checkpoints made before library versions and costs were recorded (all packaged ones,
+until they are refitted) say "not recorded".
 
 """
 
