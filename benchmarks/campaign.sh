@@ -61,9 +61,9 @@ both() {  # both COMMAND-A COMMAND-B: run them at once; fail if either fails, af
   wait $b || rc=$?
   return $rc
 }
-refits() {
+refits() {  # && : set -e does not hold inside a phase's command (it runs under `if !`)
   both "bash benchmarks/refits.sh causal >> '$CACHE/refits_causal.log' 2>&1" \
-       "bash benchmarks/refits.sh box >> '$CACHE/refits_box.log' 2>&1"
+       "bash benchmarks/refits.sh box >> '$CACHE/refits_box.log' 2>&1" &&
   both "bash benchmarks/refits.sh cql 1/2 >> '$CACHE/refits_cql.log' 2>&1" \
        "bash benchmarks/refits.sh cql 2/2 >> '$CACHE/refits_cql_2.log' 2>&1"
 }

@@ -30,11 +30,14 @@ case ${1:?give causal, box or cql} in
   cql)    part=${2:-1/1}  # K/N: every N-th ID from the K-th, so two parts share the work
           [[ $part =~ ^[1-9][0-9]*/[1-9][0-9]*$ ]] && (( ${part%/*} <= ${part#*/} )) ||
             { echo "give the part as K/N with 1 <= K <= N, e.g. 1/2 (got '$part')" >&2; exit 2; }
-          mapfile -t E < <(python -c "
+          # a plain substitution, so that a failing python stops the script (set -e)
+          ids=$(python -c "
 import confounded_envs as c
 k, n = map(int, '$part'.split('/'))
 ids = [i for i in c.ENV_IDS if 'Adroit' not in i]
 [print(f'--env\n{i}') for i in ids[k - 1 :: n]]")
+          mapfile -t E <<< "$ids"
+          [ -n "$ids" ] || { echo "no MuJoCo IDs in part $part" >&2; exit 2; }
           python scripts/pretrain_potentials.py --budget refit --methods cql --out "$ROOT/paper" "${E[@]}" ;;
   *) echo "give causal, box or cql" >&2; exit 2 ;;
 esac
