@@ -26,9 +26,10 @@ import sys
 from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
+from types import SimpleNamespace
 
 from confounded_envs.provenance import machine
-from potentials.causal import bound_in_reward_units
+from potentials.causal import bound_in_reward_units, plateaued
 from potentials.training import fit_cost
 
 LOSSES = {"cql": ("td_loss", "cql_penalty"), "trex": ("loss",)}
@@ -58,8 +59,11 @@ def read_fits(directory: Path) -> list[Fit]:
     fits = []
     for run in sorted(directory.glob("*/*.run")):
         meta_path = run.with_suffix(".json")
+        logs_at = max((p.stat().st_mtime for p in run.glob("*.csv")), default=0.0)
         scale = None
-        if meta_path.is_file():
+        # finished: its checkpoint was written after its last epoch (a fit extended with
+        # more epochs since has an older checkpoint: still running)
+        if meta_path.is_file() and meta_path.stat().st_mtime >= logs_at:
             norm = json.loads(meta_path.read_text()).get("reward_normalisation") or {}
             scale = (float(norm.get("mean", 0.0)), float(norm.get("std", 1.0)))
         logs = {p.stem: _rows(p) for p in sorted(run.glob("*.csv"))}
@@ -81,8 +85,8 @@ def bound_curve(fit: Fit) -> list[float]:
 
 
 def moves(curve: list[float], window: int) -> list[float]:
-    """The relative move over ``window`` epochs at each epoch (NaN before a full window):
-    what :func:`potentials.causal.plateaued` compares with the tolerance."""
+    """The relative move over ``window`` epochs at each epoch (NaN before a full window),
+    for the plot: what :func:`potentials.causal.plateaued` compares with the tolerance."""
     return [
         abs(curve[i] - curve[i - window]) / abs(curve[i - window])
         if i >= window and curve[i - window]
@@ -94,19 +98,20 @@ def moves(curve: list[float], window: int) -> list[float]:
 def stop_epoch(fit: Fit) -> int | None:
     """The epoch count at which the early stop fired (None: it did not, or is off).
 
-    The stop is checked before each epoch: it fires when the last epoch's move over the
-    window is within the tolerance, so a stopped fit's last move is within it and it ran
-    fewer epochs than its ``value_epochs``.
+    The stop is checked before each epoch (:func:`potentials.causal.plateaued`, the
+    fit's own rule): a finished fit that ran fewer epochs than its ``value_epochs`` and
+    whose history meets the rule stopped there.
     """
-    tol, window = (
-        float(fit.config.get("stop_tolerance", 0.0)),
-        int(fit.config.get("stop_window", 10)),
-    )
-    curve = bound_curve(fit)
-    if tol <= 0 or not fit.finished or len(curve) >= int(fit.config.get("value_epochs", 0)):
+    rows = fit.logs.get("phase2_value", [])
+    epochs = int(fit.config.get("value_epochs", 0))
+    if fit.reward_scale is None or len(rows) >= epochs:
         return None
-    last = moves(curve, window)[-1] if curve else math.nan
-    return len(curve) if last <= tol else None
+    cfg = SimpleNamespace(
+        stop_tolerance=float(fit.config.get("stop_tolerance", 0.0)),
+        stop_window=int(fit.config.get("stop_window", 10)),
+        gamma=float(fit.config.get("gamma", 0.99)),
+    )
+    return len(rows) if plateaued(rows, cfg, fit.reward_scale) else None  # type: ignore[arg-type]
 
 
 def table(fits: list[Fit]) -> str:

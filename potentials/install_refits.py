@@ -12,17 +12,22 @@ registry's ``checkpoints:`` section is rewritten with the new hashes and
 
 A result must stay reproducible from the potential it was trained with, so a winner
 whose incumbent is the potential of a benchmark run (its ``config.json`` records
-``applied.potential_sha256``; the ``constant`` arm records the causal potential it took
-``c`` from) is **kept out**:
+``applied.potential_sha256`` from the run's start; the ``constant`` arm records the
+causal potential it took ``c`` from) is **kept out**:
 
 - while any such run is unfinished, always: its resume would refuse the new file, and
   its arm would mix two potentials;
+- while a pre-registered plan (``docs/results/plan_*.yaml``) on that env has an arm that
+  loads it (``causal``, ``constant`` and ``causal-invariant`` load the causal one) and
+  planned runs that are not finished, since a later stage may still start them; unless
+  ``--plan-ended NAME`` says that plan's verdict is final (it stopped at a look);
 - when all of them have finished, unless ``--replace-used`` is given. Their committed
   ``config.json`` keeps the old sha256, and the old file stays in git history.
 
-Runs are looked for under ``~/.cache/confounded-envs`` and the checkout's
-``docs/results`` (finished runs' committed logs), plus every ``--runs ROOT``.
-``--dry-run`` prints what would happen and writes nothing.
+Runs are looked for under ``~/.cache/confounded-envs``, the checkout's ``runs/`` (the
+benchmark's default ``--out``) and ``docs/results`` (finished runs' committed logs), plus
+every ``--runs ROOT``. ``--dry-run`` prints what would happen and changes nothing in the
+package (``--out`` is still written).
 
 Example:
     >>> used = RunUse(Path("r/seed0"), finished=False)
@@ -32,6 +37,7 @@ Example:
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 import sys
@@ -43,7 +49,7 @@ import yaml
 
 from confounded_envs.argparsing import OneLineErrorParser
 from confounded_envs.checkpoints import checkpoint_paths, load_checkpoint, sha256_file
-from confounded_envs.errors import run_cli
+from confounded_envs.errors import UserError, run_cli
 from confounded_envs.registry import CONSTANT_SOURCE, PACKAGE_DIR, package_registry
 from potentials.replacement import Choice, add_judging_args, choose, emit, table
 
@@ -51,6 +57,8 @@ __all__ = [
     "PRETRAINED",
     "RunUse",
     "runs_using",
+    "arms_loading",
+    "plans_open",
     "blocked_by",
     "write_package_registry",
     "install",
@@ -61,7 +69,8 @@ PROG = "python -m potentials.install_refits"
 ROOT = PACKAGE_DIR.parent
 PRETRAINED = PACKAGE_DIR / "pretrained"
 REGISTRY = ROOT / "registry.yaml"
-DEFAULT_RUN_ROOTS = (Path("~/.cache/confounded-envs").expanduser(), ROOT / "docs" / "results")
+PLANS = ROOT / "docs" / "results"
+DEFAULT_RUN_ROOTS = (Path("~/.cache/confounded-envs").expanduser(), ROOT / "runs", PLANS)
 
 
 @dataclass(frozen=True)
@@ -82,24 +91,102 @@ def _applied_sha(config: Path) -> str | None:
 
 
 def runs_using(sha256: str, roots: Iterable[Path]) -> list[RunUse]:
-    """The run folders under ``roots`` (those with an ``eval.csv``) trained on ``sha256``.
-
-    A run is finished when its ``done.json`` exists, or when it lies under the checkout's
-    ``docs/`` (only finished runs' logs are committed).
+    """The run folders under ``roots`` trained on ``sha256``: every ``config.json`` that
+    records it (the runner writes it before the first step, so a run killed before its
+    first evaluation counts too). Finished: see :func:`_finished`.
     """
-    docs = (ROOT / "docs").resolve()
     found: dict[Path, RunUse] = {}
     for root in roots:
         if not root.is_dir():
             continue
         for config in root.rglob("config.json"):
             run = config.parent
-            if not (run / "eval.csv").is_file() or _applied_sha(config) != sha256:
-                continue
-            real = run.resolve()
-            done = (run / "done.json").is_file() or real.is_relative_to(docs)
-            found[real] = RunUse(run, done)
+            if _applied_sha(config) == sha256:
+                found[run.resolve()] = RunUse(run, _finished(run))
     return sorted(found.values(), key=lambda u: str(u.run))
+
+
+def _finished(run: Path) -> bool:
+    """Its ``done.json`` exists, or it lies under the checkout's ``docs/`` (only finished
+    runs' logs are committed)."""
+    return (run / "done.json").is_file() or run.resolve().is_relative_to((ROOT / "docs").resolve())
+
+
+def arms_loading(method: str) -> set[str]:
+    """The benchmark arms whose training env loads the checkpoint of ``method``."""
+    from confounded_envs.benchmark.config import ARMS, shaping_of
+
+    def loads(arm: str) -> bool:
+        shaping = shaping_of(arm)
+        return shaping == method or (shaping == "constant" and method == CONSTANT_SOURCE)
+
+    return {arm for arm in ARMS if loads(arm)}
+
+
+def _steps_done(run: Path) -> int:
+    """How far a finished run went: its ``done.json``'s timesteps, else (committed logs)
+    its last evaluation's; 0 when neither is readable."""
+    try:
+        if (run / "done.json").is_file():
+            return int(json.loads((run / "done.json").read_text())["timesteps"])
+        with (run / "eval.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        return int(float(rows[-1]["timesteps"])) if rows else 0
+    except (OSError, KeyError, ValueError, TypeError):
+        return 0
+
+
+def _finished_runs(roots: Iterable[Path]) -> dict[tuple[str, str, int], int]:
+    """(env, arm, seed) -> the most steps of a finished ``<env>/<arm>/seed<k>`` folder
+    under ``roots``: a plan's run is one that reached the plan's budget (a pilot's run
+    of the same seed at a smaller budget is not)."""
+    out: dict[tuple[str, str, int], int] = {}
+    for root in roots:
+        if not root.is_dir():
+            continue
+        for run in root.rglob("seed*"):
+            if run.is_dir() and run.name[4:].isdigit() and _finished(run):
+                key = (run.parent.parent.name, run.parent.name, int(run.name[4:]))
+                out[key] = max(out.get(key, 0), _steps_done(run))
+    return out
+
+
+def plans_open(
+    env_id: str,
+    method: str,
+    roots: Sequence[Path],
+    plans: Path = PLANS,
+    ended: Iterable[str] = (),
+) -> list[str]:
+    """Why a pre-registered plan still needs the packaged ``(env_id, method)``: one line
+    per plan on ``env_id`` with an arm loading it and planned runs not all finished."""
+    from confounded_envs.benchmark.envs import base_id_of
+    from confounded_envs.benchmark.prereg import load_plan
+
+    done, lines = None, []
+    for path in sorted(plans.glob("plan_*.yaml")):
+        try:
+            plan = load_plan(path)
+        except UserError:
+            continue  # not a summarize plan (the learning check's has a reader of its own)
+        arms = sorted(arms_loading(method) & set(plan.arms))
+        if plan.env != env_id or plan.name in set(ended) or not arms:
+            continue
+        done = _finished_runs(roots) if done is None else done
+        left = [
+            (arm, seed)
+            for arm in arms
+            for seed in plan.arms[arm]
+            if done.get((base_id_of(env_id) if arm == "full" else env_id, arm, seed), 0)
+            < plan.budget_steps
+        ]
+        if left:
+            lines.append(
+                f"used by plan {plan.name} ({path.name}): {len(left)} of its planned "
+                f"{', '.join(arms)} runs are not finished (a later stage may still start "
+                f"them); pass --plan-ended {plan.name} once its verdict is final"
+            )
+    return lines
 
 
 def blocked_by(uses: Sequence[RunUse], replace_used: bool) -> str | None:
@@ -160,20 +247,37 @@ def install(
     replace_used: bool = False,
     dry_run: bool = False,
     pretrained: Path = PRETRAINED,
+    registry: Path = REGISTRY,
+    plans: Path = PLANS,
+    plans_ended: Iterable[str] = (),
 ) -> list[str]:
-    """Install the winners of ``choices`` that no run depends on; one line per winner."""
+    """Install the winners of ``choices`` that nothing depends on; one line per winner.
+
+    The registry's ``checkpoints:`` section is rewritten from ``pretrained`` after the
+    copies, also when one of them fails midway, so that the files and their hashes agree.
+    """
     reg = package_registry()
-    lines = []
-    for c in (c for c in choices if c.replace):
-        entry = reg.checkpoints.get((c.env_id, c.method))
-        uses = runs_using(entry.sha256, run_roots) if entry and entry.sha256 else []
-        why = blocked_by(uses, replace_used)
-        if why is not None:
-            lines.append(f"kept {c.env_id} {c.method}: the packaged one is {why}")
-            continue
-        if not dry_run:
-            _copy_in(c, pretrained)
-        lines.append(f"{'would install' if dry_run else 'installed'} {c.env_id} {c.method}")
+    lines: list[str] = []
+    try:
+        for c in (c for c in choices if c.replace):
+            entry = reg.checkpoints.get((c.env_id, c.method))
+            uses = runs_using(entry.sha256, run_roots) if entry and entry.sha256 else []
+            why = blocked_by(uses, replace_used)
+            if why is not None:
+                lines.append(f"kept {c.env_id} {c.method}: the packaged one is {why}")
+                continue
+            if entry is not None and (
+                held := plans_open(c.env_id, c.method, run_roots, plans, plans_ended)
+            ):
+                lines.append(f"kept {c.env_id} {c.method}: the packaged one is {held[0]}")
+                continue
+            if not dry_run:
+                _copy_in(c, pretrained)
+            lines.append(f"{'would install' if dry_run else 'installed'} {c.env_id} {c.method}")
+    finally:
+        if any(line.startswith("installed") for line in lines):
+            write_package_registry(pretrained, registry)
+            package_registry.cache_clear()
     return lines
 
 
@@ -186,7 +290,16 @@ def build_parser() -> OneLineErrorParser:
         action="store_true",
         help="replace a potential that finished runs used (never one of an unfinished run)",
     )
-    p.add_argument("--dry-run", action="store_true", help="say what would happen, write nothing")
+    p.add_argument(
+        "--plan-ended",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a pre-registered plan whose verdict is final (it stopped at a look)",
+    )
+    p.add_argument(
+        "--dry-run", action="store_true", help="say what would happen; the package is unchanged"
+    )
     return p
 
 
@@ -200,13 +313,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             [*DEFAULT_RUN_ROOTS, *(r.expanduser() for r in args.runs)],
             replace_used=args.replace_used,
             dry_run=args.dry_run,
+            plans_ended=args.plan_ended,
         )
         if any(line.startswith("installed") for line in lines):
             from potentials import checkpoint_report
 
-            write_package_registry()
-            package_registry.cache_clear()
-            checkpoint_report.write_doc()
+            if checkpoint_report.write_doc():
+                raise UserError(
+                    "installed, but docs/checkpoints.md could not be regenerated (above); run "
+                    f"{checkpoint_report.DOC_COMMAND}"
+                )
         outcome = "\n".join(f"- {line}" for line in lines or ["no winner"])
         return emit(table(choices) + "\n\n" + outcome, args.out)
 

@@ -24,7 +24,7 @@ bound where it works, so "at least the return-to-go" is not a property it claims
 packaged CQL checkpoints are at least the return-to-go on 15-67% of their states): a CQL
 refit is judged by the Spearman clause alone. Decided on 2026-12-18, before any refit
 ran. This prints the table; it registers nothing
-(``scripts/pretrain_potentials.py --register`` does, for the winners).
+(``python -m potentials.install_refits DIR`` installs the winners).
 
 Example:
     >>> decide(Judged(0.99, 0.10, 100, "x"), Judged(0.97, 0.25, 100, "x"))[0]

@@ -4,8 +4,9 @@ A fit is one or more :class:`Phase` objects run by a :class:`Trainer` in a run
 directory. After every epoch the trainer writes ``<phase>.pt`` (module and
 optimiser states, the random generator, the history and the best states so
 far) atomically, ``<phase>.csv`` (one row of losses per epoch) and ``cost.json``
-(each phase's epochs, wall and CPU seconds, summed over resumes: what a fit cost,
-kept apart from the history so that a resumed fit's history equals an uninterrupted one's). Started
+(each phase's epochs, wall and CPU seconds of its epochs, summed over resumes; the
+setup outside the epochs and a killed epoch's partial work are not counted; kept apart
+from the history so that a resumed fit's history equals an uninterrupted one's). Started
 again with the same config, a killed fit resumes after its last finished epoch
 and ends with the same weights as an uninterrupted one: every random draw
 comes from the trainer's generator, whose state is in the snapshot.
@@ -32,7 +33,7 @@ from torch import nn
 
 from confounded_envs.errors import UserError
 from confounded_envs.resume import MixedResumeError, changed_settings
-from potentials.atomic import replaced_via
+from potentials.atomic import atomic_json, replaced_via
 from potentials.diskfull import disk_full_is_user_error
 
 __all__ = [
@@ -254,6 +255,9 @@ class Trainer:
                 bar.set_postfix({k: f"{v:.4g}" for k, v in metrics.items() if k != "epoch"})
         if bar is not None:
             bar.close()
+        # also when no epoch ran (a rerun): a kill between the snapshot and the cost file
+        # of the last epoch must not leave the cost one epoch short for good
+        self._write_cost()
         for name, b in best.items():  # hand back the selected states
             phase.modules[name].load_state_dict(b["state"])
         return history
@@ -284,9 +288,8 @@ class Trainer:
         return state["history"], state["best"]
 
     def _write_cost(self) -> None:
-        path = self.run_dir / COST_FILE
-        with disk_full_is_user_error(path):
-            path.write_text(json.dumps(self.cost, indent=2) + "\n")
+        # atomic: a kill mid-write must not leave a file that fails to parse on every rerun
+        atomic_json(self.run_dir / COST_FILE, self.cost)
 
     def _write_csv(self, name: str, history: list[dict[str, float]]) -> None:
         keys = list(dict.fromkeys(k for row in history for k in row))

@@ -37,7 +37,8 @@ def main() -> None:
         rows.append(f"| `{env_id}` | {meta.phi_mean:.3f} | `{meta.phi_mean_data}` |")
     REGISTRY.write_text(text)
     package_registry.cache_clear()
-    checkpoint_report.write_doc()
+    if checkpoint_report.write_doc():
+        raise SystemExit(f"phi_mean added, but {checkpoint_report.DOC_COMMAND} failed (above)")
     print("| env | phi_mean | data |\n|---|---:|---|\n" + "\n".join(rows))
 
 

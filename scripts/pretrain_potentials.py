@@ -162,7 +162,8 @@ def main() -> None:
     if args.register:
         write_package_registry()
         package_registry.cache_clear()
-        checkpoint_report.write_doc()
+        if checkpoint_report.write_doc():
+            raise SystemExit(f"registered, but {checkpoint_report.DOC_COMMAND} failed (above)")
 
 
 if __name__ == "__main__":
