@@ -60,18 +60,27 @@ class Look:
     verdict: str
     splits: int = 0
     """splits scored (all of them when exact; the Monte Carlo draws otherwise)"""
+    p_opposite: float = math.nan
+    """the p for the other direction, which futility ``opposite`` compares with the level"""
+
+    def _se(self, p: float) -> float:
+        if self.exact or not self.splits or not math.isfinite(p):
+            return 0.0
+        return math.sqrt(p * (1 - p) / self.splits)
 
     @property
     def mc_se(self) -> float:
         """The Monte Carlo standard error of ``p`` (0 when exact)."""
-        if self.exact or not self.splits:
-            return 0.0
-        return math.sqrt(self.p * (1 - self.p) / self.splits)
+        return self._se(self.p)
 
     @property
     def decided_by_draw(self) -> bool:
-        """A Monte Carlo p so close to the level that another draw could flip the look."""
-        return not self.exact and abs(self.p - self.nominal) <= MC_CLOSE * self.mc_se
+        """A Monte Carlo p (or, for futility, the opposite one) so close to the level that
+        another draw could flip the look."""
+        return not self.exact and any(
+            math.isfinite(p) and abs(p - self.nominal) <= MC_CLOSE * self._se(p)
+            for p in (self.p, self.p_opposite)
+        )
 
 
 @dataclass
@@ -118,7 +127,7 @@ def _look(plan: Plan, per_seed: pd.DataFrame, k: int, z: float, opts: SummaryOpt
     return Look(
         k + 1, len(a), len(b), float(plan.information()[k]), float(z), nominal,
         float(a.mean() - b.mean()), lo, hi, p, perm.exact, _verdict(plan, k, p, p_opp, nominal),
-        perm.n_splits,
+        perm.n_splits, p_opp,
     )  # fmt: skip
 
 

@@ -142,6 +142,8 @@ def test_a_monte_carlo_p_near_its_level_is_flagged_as_decided_by_the_draw():
     assert near.decided_by_draw  # 0.0008 from the level: under 3 SE
     assert not dataclasses.replace(near, p=0.0510).decided_by_draw  # 5.8 SE away
     assert not dataclasses.replace(near, exact=True).decided_by_draw
+    futile = dataclasses.replace(near, p=0.99, p_opposite=0.0049, nominal=0.0048)
+    assert futile.decided_by_draw  # the futility side near its level: also flagged
 
 
 def test_secondaries_at_a_look_that_continues_are_labelled_interim(tmp_path):
