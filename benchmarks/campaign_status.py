@@ -132,6 +132,15 @@ def fit_lines(root: Path) -> list[str]:
     return lines
 
 
+def log_lines(log: Path, last: int = 4) -> list[str]:
+    """The driver's last ``[campaign]`` lines (what started, finished or FAILED last)."""
+    if not log.is_file():
+        return []
+    with log.open(errors="replace") as f:
+        mine = [line.rstrip() for line in f if line.startswith("[campaign]")]
+    return [f"{log}, last lines:"] + [f"  {line}" for line in mine[-last:]]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cache", type=Path, default=Path.home() / ".cache" / "confounded-envs")
@@ -150,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         out += collect_lines(args.cache / "collect")
     if (args.cache / "refits").is_dir():
         out += fit_lines(args.cache / "refits")
+    out += log_lines(args.cache / "campaign.log")
     print("\n".join(out))
     return 0
 

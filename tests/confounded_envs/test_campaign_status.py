@@ -52,3 +52,18 @@ def test_collect_levels_reached_are_listed(tmp_path):
     assert (
         status.collect_lines(tmp_path)[1] == "  Hopper-v5-v1: 5,000 steps; reached simple at 1,200"
     )
+
+
+def test_the_drivers_last_lines_say_what_failed(tmp_path):
+    log = tmp_path / "campaign.log"
+    log.write_text(
+        "[campaign] refits: start x\nsome fit output\n[campaign] refits: FAILED y\n"
+        "[campaign] ended z with failures (above): fix them and start it again\n"
+    )
+    lines = status.log_lines(log, last=2)
+    assert lines == [
+        f"{log}, last lines:",
+        "  [campaign] refits: FAILED y",
+        "  [campaign] ended z with failures (above): fix them and start it again",
+    ]
+    assert status.log_lines(tmp_path / "missing.log") == []
