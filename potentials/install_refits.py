@@ -125,21 +125,26 @@ def arms_loading(method: str) -> set[str]:
 
 def _steps_done(run: Path) -> int:
     """How far a finished run went: its ``done.json``'s timesteps, else (committed logs)
-    its last evaluation's; 0 when neither is readable."""
+    its last evaluation's; 0 when neither is readable (a damaged marker reads as
+    unfinished, so it keeps the potential out rather than letting it go)."""
+    from confounded_envs.benchmark.results import read_done
+
     try:
-        if (run / "done.json").is_file():
-            return int(json.loads((run / "done.json").read_text())["timesteps"])
+        done = read_done(run)
+        if done is not None:
+            return int(done["timesteps"])
         with (run / "eval.csv").open() as f:
             rows = list(csv.DictReader(f))
         return int(float(rows[-1]["timesteps"])) if rows else 0
-    except (OSError, KeyError, ValueError, TypeError):
+    except (OSError, KeyError, ValueError, TypeError, UserError):
         return 0
 
 
 def _finished_runs(roots: Iterable[Path]) -> dict[tuple[str, str, int], int]:
     """(env, arm, seed) -> the most steps of a finished ``<env>/<arm>/seed<k>`` folder
     under ``roots``: a plan's run is one that reached the plan's budget (a pilot's run
-    of the same seed at a smaller budget is not)."""
+    of the same seed at a smaller budget is not; a longer run is, as ``summarize --plan``
+    caps its evaluations at the budget)."""
     out: dict[tuple[str, str, int], int] = {}
     for root in roots:
         if not root.is_dir():

@@ -203,5 +203,7 @@ def test_a_plan_whose_planned_runs_are_not_all_finished_keeps_its_potential(tmp_
     short = _run(runs[0], f"{ID}/constant/seed1", sha, done=True)
     (short / "done.json").write_text('{"timesteps": 999}')
     assert len(plans_open(ID, "causal", runs, plans)) == 1  # short of the plan's 1000
+    (short / "done.json").write_text("{damaged")  # reads as unfinished: still kept out
+    assert len(plans_open(ID, "causal", runs, plans)) == 1
     (runs[0] / ID / "constant" / "seed1" / "done.json").write_text('{"timesteps": 1000}')
     assert plans_open(ID, "causal", runs, plans) == []
