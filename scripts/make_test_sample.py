@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 import confounded_envs
+from confounded_envs.argparsing import positive_int
+from confounded_envs.errors import UserError, run_cli
 from confounded_envs.registry import package_registry
 from potentials.minari_io import dataset_id, dataset_version
 from potentials.transitions import load_transitions
@@ -29,13 +31,20 @@ from potentials.transitions import load_transitions
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--task", default="Hopper-v5")
-    p.add_argument("--n", type=int, default=5000)
+    p.add_argument("--n", type=positive_int, default=5000, help="rows (default 5000)")
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument(
         "--dataset-version", type=int, help="the datasets' version (default: the current one)"
     )
     args = p.parse_args()
-    task = package_registry().tasks[args.task]
+    raise SystemExit(run_cli(lambda: write_sample(args), "scripts/make_test_sample.py"))
+
+
+def write_sample(args: argparse.Namespace) -> None:
+    tasks = package_registry().tasks
+    if args.task not in tasks:
+        raise UserError(f"unknown task {args.task!r}; give one of {', '.join(sorted(tasks))}")
+    task = tasks[args.task]
     env_id = confounded_envs.register_confounded(args.task, mask=[0])
     ids = [dataset_id(args.task, lv, args.dataset_version) for lv in ("simple", "medium", "expert")]
     tr = load_transitions(ids, env_id)
@@ -47,6 +56,11 @@ def main() -> None:
     lengths = np.diff(np.r_[-1, ends])
     remaining = np.repeat(ends, lengths) - np.arange(len(tr)) + 1
     terminated_end = np.repeat(tr.terminated[ends].astype(bool), lengths)
+    if args.n > len(tr):
+        raise UserError(
+            f"--n {args.n} is more rows than the {len(tr)} transitions of {', '.join(ids)}; "
+            f"give --n {len(tr)} or less"
+        )
     rows = np.random.default_rng(0).choice(len(tr), size=args.n, replace=False)
     version = max(dataset_version(i) or 0 for i in ids)  # v0 keeps the name it had
     suffix = f"_v{version}" if version else ""

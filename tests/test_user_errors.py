@@ -255,3 +255,22 @@ def test_transitions_of_unequal_rows():
             action_low=-np.ones(1),
             action_high=np.ones(1),
         )
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--task", "Foo-v5"], "unknown task 'Foo-v5'; give one of AdroitHandDoor-v1"),
+        (["--n", "0"], "argument --n: must be an integer > 0"),
+    ],
+)
+def test_make_test_sample_bad_input_is_one_line(args, message):
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "make_test_sample.py"), *args],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and message in r.stderr.splitlines()[-1], r.stderr  # the last line
