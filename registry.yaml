@@ -65,7 +65,7 @@ tasks:
     obs_dim: 17
     max_episode_steps: 1000
     beta: {causal: 0.1, cql: 0.01, trex: 1.0}
-    datasets: {version: 1, steps: 500000, target_returns: {simple: 180, medium: 600, expert: 1800}}
+    datasets: {version: 1, steps: 700000, target_returns: {simple: 180, medium: 600, expert: 1800}}
     masks:
       "6": left leg (knee) joint angle
       "8": torso x-velocity
@@ -81,7 +81,7 @@ tasks:
     obs_dim: 105
     max_episode_steps: 1000
     beta: {causal: 0.001, cql: 0.001, trex: 1.0}
-    datasets: {version: 1, steps: 500000, target_returns: {simple: 110, medium: 470, expert: 1500}}
+    datasets: {version: 1, steps: 700000, target_returns: {simple: 110, medium: 470, expert: 1500}}
     masks:
       "13": torso x-velocity
       "16": torso angular velocity about x

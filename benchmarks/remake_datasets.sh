@@ -14,15 +14,17 @@
 #   bash benchmarks/remake_datasets.sh finish      # the table, then the samples
 # Logs: $LOGS/<task>.log (default ~/.cache/confounded-envs/remake). A task that stops at
 # its step cap ("did not reach its target") continues with a larger cap, e.g.
-#   STEPS_Ant=800000 bash benchmarks/remake_datasets.sh a
+#   STEPS_Ant=900000 bash benchmarks/remake_datasets.sh a
 set -euo pipefail
 cd "$(dirname "$0")/.."   # finish writes docs/datasets.md and tests/data/ of this checkout
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 LOGS=${REMAKE_LOGS:-$HOME/.cache/confounded-envs/remake}
 mkdir -p "$LOGS"
 # Hopper and Walker2d first: the item 5 refits start with their causal potentials. The
-# lanes' step caps are 800k and 900k (Hopper 300k + Ant 500k; Walker2d 500k +
-# HalfCheetah 400k), so that neither core waits long for the other.
+# lanes' step caps are 1M and 1.1M (Hopper 300k + Ant 700k; Walker2d 700k +
+# HalfCheetah 400k), so that neither core waits long for the other. Walker2d's and
+# Ant's caps leave room: their targets are judged on stochastic training returns, and
+# Ant often stalls near 1,000 for a while; a cap costs nothing once a target is met.
 # A task that fails (e.g. its cap reached before its target) does not stop its lane: the
 # next task runs, so the core stays busy; the lane fails at its end.
 lane() { local rc=0; for t in "$@"; do
@@ -40,7 +42,8 @@ case ${1:-both} in
   samples|finish)
     [ "$1" = finish ] && python -m potentials.collect --report --doc docs/datasets.md
     for t in Hopper-v5 HalfCheetah-v5 Walker2d-v5 Ant-v5; do
-      python scripts/make_test_sample.py --task "$t"
+      # Ant's 105 dims: 2000 rows, as its v0 sample, keep the committed file near 270 KB
+      python scripts/make_test_sample.py --task "$t" --n "$([ "$t" = Ant-v5 ] && echo 2000 || echo 5000)"
     done ;;
   *) echo "give a, b, both, samples or finish" >&2; exit 2 ;;
 esac

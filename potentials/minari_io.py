@@ -15,7 +15,8 @@ from __future__ import annotations
 import os
 import shutil
 import socket
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
@@ -282,13 +283,12 @@ def write_dataset(
     ``env_spec`` and ``eval_env_spec``. ``metadata`` is added to the dataset's metadata
     (budget, seeds, ...). Reference scores are stored when ``ref_max_score`` is given.
     """
-    if is_local(dataset_id) or Path(get_dataset_path(dataset_id)).exists():
-        if not overwrite:
-            raise DatasetExistsError(
-                f"dataset {dataset_id!r} already exists in {_root_description()}; "
-                "pass overwrite=True (--overwrite) to replace it."
-            )
-        minari.delete_dataset(dataset_id)
+    final = Path(get_dataset_path(dataset_id))
+    if final.exists() and not overwrite:
+        raise DatasetExistsError(
+            f"dataset {dataset_id!r} already exists in {_root_description()}; "
+            "pass overwrite=True (--overwrite) to replace it."
+        )
     buffers = []
     for i, ep in enumerate(episodes):
         seed = ep.get("seed") if isinstance(ep, Mapping) else None
@@ -313,9 +313,13 @@ def write_dataset(
     if not buffers:
         raise UserError(f"no episodes to write for {dataset_id}; pass at least one episode.")
     spec = env if isinstance(env, str) else env.spec
-    path = Path(get_dataset_path(dataset_id))
+    # Written whole beside the root, then moved in with one rename: a kill mid-write
+    # leaves no half dataset where is_local() would find it and a rerun would keep it.
+    staging_root = staging_root_of(datasets_root())
+    staged = staging_root / dataset_id
+    shutil.rmtree(staged, ignore_errors=True)  # a killed write's leftovers
     try:
-        with disk_full_is_user_error(path):
+        with disk_full_is_user_error(staged), _minari_root(staging_root):
             dataset = minari.create_dataset_from_buffers(
                 dataset_id=dataset_id,
                 buffer=buffers,
@@ -333,7 +337,31 @@ def write_dataset(
             if metadata:
                 dataset.storage.update_metadata(dict(metadata))
     except DiskFullError:
-        # A half-written dataset would look local and be kept by the next run.
-        shutil.rmtree(path, ignore_errors=True)
+        shutil.rmtree(staged, ignore_errors=True)
         raise
+    if final.exists():  # overwrite: the old one goes only once the new one is whole
+        shutil.rmtree(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(staged, final)
     return minari.load_dataset(dataset_id)
+
+
+def staging_root_of(root: Path) -> Path:
+    """Where :func:`write_dataset` writes before the rename: ``<root>.staging``, beside the
+    root (on its file system, so the rename is atomic) and outside it (so Minari's
+    listing of the root never sees a dataset being written)."""
+    return root.with_name(root.name + ".staging")
+
+
+@contextmanager
+def _minari_root(root: Path) -> Iterator[None]:
+    """Minari's datasets root is ``root`` inside (Minari reads the variable at each call)."""
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old

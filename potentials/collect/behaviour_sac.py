@@ -90,12 +90,9 @@ def _validate(
         budgets = list(budgets) if budgets else default_budgets(levels, steps)
         check_budgets(levels, budgets)
     if dataset_version is None:
-        default = (seed, steps_per_level, episodes_per_level, max_episode_steps) == (
-            0,
-            DEFAULT_STEPS_PER_LEVEL,
-            None,
-            None,
-        )
+        # learning_starts too: another warm-up trains another behaviour policy
+        made = (seed, steps_per_level, episodes_per_level, max_episode_steps, learning_starts)
+        default = made == (0, DEFAULT_STEPS_PER_LEVEL, None, None, None)
         dataset_version = recipe_version(base_id, levels, target_returns, default)
     if dataset_version < 0:
         raise UserError(f"dataset_version must be >= 0, got {dataset_version}.")

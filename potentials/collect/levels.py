@@ -112,9 +112,10 @@ def recipe_version(
     recording_is_default: bool = True,
 ) -> int:
     """The dataset version these levels are: the registry recipe's if they are all its
-    levels, in its order, at its targets, recorded as it records them (seed 0, 100,000
-    steps a level, the task's episode limit: ``recording_is_default``); else 0 (fixed
-    budgets, targets or levels of one's own, another seed or recording).
+    levels, in its order, at its targets, trained and recorded as it does (seed 0, SB3's
+    learning_starts, 100,000 steps a level, the task's episode limit:
+    ``recording_is_default``); else 0 (fixed budgets, targets or levels of one's own,
+    another seed, warm-up or recording).
 
     Why all the levels: a level's recording seed depends on its place in the list, so a
     subset would record other episodes under the same ID."""

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import sys
 import time
 from collections import deque
@@ -12,6 +13,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from confounded_envs.atomic import write_text_atomic
+from confounded_envs.errors import UserError
 
 __all__ = ["CsvLog", "log", "make_bar", "make_progress_callback"]
 
@@ -29,14 +33,13 @@ class CsvLog:
     def __init__(self, path: Path, resume_at: int, window: int = 10):
         self.path = path
         self.recent: deque[float] = deque(maxlen=window)
-        rows = []
-        if path.is_file():  # drop rows past the checkpoint we resume from
-            with path.open() as f:
-                rows = [r for r in csv.DictReader(f) if int(r["timesteps"]) <= resume_at]
-        with path.open("w", newline="") as f:
-            w = csv.DictWriter(f, self.FIELDS)
-            w.writeheader()
-            w.writerows(rows)
+        # drop rows past the checkpoint we resume from
+        rows = [r for r in _read_rows(path) if int(r["timesteps"]) <= resume_at]
+        text = io.StringIO()
+        w = csv.DictWriter(text, self.FIELDS, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+        write_text_atomic(path, text.getvalue())  # a kill here keeps the old log whole
         self.recent.extend(float(r["episode_return"]) for r in rows[-window:])
         self.t0 = time.time() - (float(rows[-1]["wall_s"]) if rows else 0.0)
 
@@ -51,7 +54,41 @@ class CsvLog:
 
     @property
     def mean(self) -> float:
+        """The mean of the recent returns logged (of all of them before the window fills)."""
         return float(np.mean(self.recent)) if self.recent else float("nan")
+
+    @property
+    def full_mean(self) -> float:
+        """The mean of the last ``window`` returns; NaN until there are that many, so that
+        no target is judged on a lucky first episode or two."""
+        full = len(self.recent) == self.recent.maxlen
+        return float(np.mean(self.recent)) if full else float("nan")
+
+
+def _read_rows(path: Path) -> list[dict[str, str]]:
+    """``train_log.csv``'s rows, each with every field a number. The last row alone may be
+    torn (a kill during its append): it is dropped, as the checkpoint resumed from is
+    before it. A bad row before the last is damage, and a one-line error."""
+    if not path.is_file():
+        return []
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+
+    def whole(r: dict[str, str]) -> bool:
+        try:
+            return all(np.isfinite(float(r[k])) for k in CsvLog.FIELDS) and None not in r
+        except (KeyError, TypeError, ValueError):
+            return False
+
+    if rows and not whole(rows[-1]):
+        rows = rows[:-1]
+    bad = next((i for i, r in enumerate(rows) if not whole(r)), None)
+    if bad is not None:
+        raise UserError(
+            f"{path} is damaged at data row {bad + 1}; delete the rows from there on (or the "
+            "file) and rerun the same command: training resumes from its checkpoint"
+        )
+    return rows
 
 
 def make_bar(enabled: bool, done: int, total: int, desc: str) -> Any:

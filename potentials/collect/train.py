@@ -138,10 +138,11 @@ def train_to_returns(
 
     Checkpoints every ``checkpoint_every`` steps. A level's snapshot is saved, and
     ``state["reached"]`` records its step, at the episode end where the recent mean
-    return (of up to :data:`RECENT_EPISODES` episodes, as ``train_log.csv`` logs it)
-    first reaches its target; training goes on undisturbed, and stops at the last
-    level's. Two targets reached at once share a snapshot. ``stop_after_steps`` stops,
-    as a kill would, after the first checkpoint at or past it.
+    return (of the last :data:`RECENT_EPISODES` episodes, as ``train_log.csv`` logs it;
+    none is judged before there are that many) first reaches its target; training goes
+    on undisturbed, and stops at the last level's. Two targets reached at once share a
+    snapshot. ``stop_after_steps`` stops, as a kill would, after the first checkpoint at
+    or past it.
 
     Raises:
         TargetNotReached: ``max_steps`` trained and a target still unmet; the
@@ -154,8 +155,9 @@ def train_to_returns(
     pending = [(lv, r) for lv, r in levels if lv not in state["reached"]]
 
     def at_episode_end(m: Any) -> bool:  # snapshot what is met; go on while any is not
-        while pending and csv_log.mean >= pending[0][1]:  # NaN (no episode) meets nothing
-            _snapshot_level(m, run, state, pending.pop(0), csv_log.mean)
+        # NaN (fewer than RECENT_EPISODES episodes yet) meets nothing
+        while pending and csv_log.full_mean >= pending[0][1]:
+            _snapshot_level(m, run, state, pending.pop(0), csv_log.full_mean)
         return bool(pending)
 
     callback = make_progress_callback(bar, csv_log, at_episode_end)

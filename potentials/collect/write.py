@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from confounded_envs.errors import UserError
 from potentials.collect.progress import log
 from potentials.collect.record import returns
 from potentials.minari_io import dataset_id, datasets_root, is_local, write_dataset
@@ -38,6 +39,29 @@ def _metadata(level: str, rets: np.ndarray, best: str, ref_episodes: int) -> dic
     }
 
 
+# What says how a level was made: a dataset already there with other values came from
+# another run (a smoke test, an earlier recipe), and keeping it would be silently wrong.
+SAME_MAKING = ("budget", "target_return", "seed", "record_seed")
+
+
+def _check_kept(ds_id: str, meta: dict[str, Any]) -> None:
+    """Refuse to keep ``ds_id`` when its metadata disagree with this run's on
+    :data:`SAME_MAKING` (a key either lacks is not compared)."""
+    import minari
+
+    stored = minari.load_dataset(ds_id).storage.metadata
+    differ = [
+        f"{k} {stored[k]!r} there, {meta[k]!r} here"
+        for k in SAME_MAKING
+        if k in stored and k in meta and str(stored[k]) != str(meta[k])
+    ]
+    if differ:
+        raise UserError(
+            f"{ds_id} already exists in {datasets_root()} but was made another way "
+            f"({'; '.join(differ)}); rerun with --overwrite to replace it, or move it away"
+        )
+
+
 def write_levels(
     base_id: str,
     env: gym.Env,
@@ -62,7 +86,8 @@ def write_levels(
         ds_id = dataset_id(base_id, lv, version)
         written.append(ds_id)
         if is_local(ds_id) and not overwrite:
-            log(f"{ds_id} already exists, kept (--overwrite replaces it)")
+            _check_kept(ds_id, level_meta[lv])
+            log(f"{ds_id} already exists and was made the same way: kept (--overwrite replaces it)")
             continue
         rets = returns(eps)
         write_dataset(

@@ -58,7 +58,12 @@ def test_cli_tiny_and_existing_dataset_is_kept(minari_tmp, capsys):
     assert "confounded/hopper/tiny-v0" in capsys.readouterr().out
     steps = minari.load_dataset("confounded/hopper/tiny-v0").total_steps
     assert main(["--task", "Hopper-v5", "--tiny", "--steps-per-level", "900"]) == 0
-    assert "already exists" in capsys.readouterr().out
+    assert "already exists and was made the same way" in capsys.readouterr().out
+    assert minari.load_dataset("confounded/hopper/tiny-v0").total_steps == steps
+    # Made another way (another seed): refused, not silently kept.
+    assert main(["--task", "Hopper-v5", "--tiny", "--steps-per-level", "300", "--seed", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "made another way (seed 0 there, 1 here" in err and "--overwrite" in err
     assert minari.load_dataset("confounded/hopper/tiny-v0").total_steps == steps
     assert main(["--task", "Hopper-v5", "--tiny", "--steps-per-level", "900", "--overwrite"]) == 0
     assert minari.load_dataset("confounded/hopper/tiny-v0").total_steps >= 900

@@ -227,11 +227,12 @@ def test_fit_threads_default_is_one():
 
 def test_disk_full_while_writing_a_dataset_leaves_no_half_dataset(minari_tmp, monkeypatch):
     import minari
+    from minari.storage.datasets_root_dir import get_dataset_path
 
-    from potentials.minari_io import is_local, write_dataset
+    from potentials.minari_io import is_local, staging_root_of, write_dataset
 
-    def full(dataset_id, **kw):
-        (minari_tmp / "confounded" / "hopper" / "z-v0" / "data").mkdir(parents=True)
+    def full(dataset_id, **kw):  # half a dataset where Minari writes it, then the disk fills
+        (get_dataset_path(dataset_id) / "data").mkdir(parents=True)
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(minari, "create_dataset_from_buffers", full)
@@ -242,6 +243,41 @@ def test_disk_full_while_writing_a_dataset_leaves_no_half_dataset(minari_tmp, mo
         )
     assert not is_local("confounded/hopper/z-v0")
     assert not (minari_tmp / "confounded" / "hopper" / "z-v0").exists()
+    assert not (staging_root_of(minari_tmp) / "confounded" / "hopper" / "z-v0").exists()
+
+
+def test_a_write_killed_midway_leaves_no_dataset_and_an_overwrite_keeps_the_old(
+    minari_tmp, monkeypatch
+):
+    import minari
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    from potentials.minari_io import is_local, write_dataset
+
+    ds = "confounded/hopper/k-v0"
+    ep = {**_episode(), "observations": np.zeros((4, 11)), "actions": np.zeros((3, 3))}
+    real = minari.create_dataset_from_buffers
+
+    def killed(dataset_id, **kw):  # Minari has made data/ and begun, then the kill
+        (get_dataset_path(dataset_id) / "data").mkdir(parents=True)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", killed)
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(ds, [ep], "Hopper-v5", algorithm_name="t", description="t")
+    assert not is_local(ds)  # a rerun writes it, rather than keeping half of it
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", real)
+    write_dataset(ds, [ep], "Hopper-v5", algorithm_name="t", description="first")
+    assert is_local(ds) and minari.load_dataset(ds).total_steps == 3
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", killed)
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(ds, [ep], "Hopper-v5", algorithm_name="t", description="t", overwrite=True)
+    assert minari.load_dataset(ds).storage.metadata["description"] == "first"  # still whole
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", real)
+    two = {**ep, "rewards": np.ones(3)}
+    write_dataset(ds, [ep, two], "Hopper-v5", algorithm_name="t", description="2", overwrite=True)
+    assert minari.load_dataset(ds).total_episodes == 2
+    assert [p.name for p in minari_tmp.iterdir()] == ["confounded"]  # no staging in the root
 
 
 def test_work_dir_defaults_to_the_user_cache(monkeypatch, tmp_path):
@@ -322,3 +358,23 @@ def test_torch_threads_restores_on_error():
         assert torch.get_num_threads() == 1
         raise KeyError
     assert torch.get_num_threads() == 2
+
+
+def test_train_log_resume_drops_a_torn_last_row_and_refuses_damage(tmp_path):
+    from confounded_envs.errors import UserError
+    from potentials.collect.progress import CsvLog
+
+    path = tmp_path / "train_log.csv"
+    log = CsvLog(path, resume_at=0)
+    for t, ret in ((100, 5.0), (200, 7.0), (300, 9.0)):
+        log.add(t, ret, 100)
+    whole = path.read_text()
+    path.write_text(whole + "40")  # a kill during the next row's append
+    log = CsvLog(path, resume_at=300)
+    assert list(log.recent) == [5.0, 7.0, 9.0] and path.read_text() == whole
+    log = CsvLog(path, resume_at=200)  # rows past the checkpoint go
+    assert list(log.recent) == [5.0, 7.0] and path.read_text().count("\n") == 3
+    lines = whole.splitlines()
+    path.write_text("\n".join([lines[0], "100,5.000,100", *lines[2:]]) + "\n")
+    with pytest.raises(UserError, match=r"train_log.csv is damaged at data row 1; delete"):
+        CsvLog(path, resume_at=300)

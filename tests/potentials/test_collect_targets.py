@@ -40,6 +40,12 @@ def _log(work):
         return [(int(r["timesteps"]), float(r["mean_recent_return"])) for r in csv.DictReader(f)]
 
 
+def _first_judged(work, target):
+    """The first episode end whose mean of the last 10 returns met ``target`` (none is
+    judged before the 10th episode)."""
+    return next(t for i, (t, m) in enumerate(_log(work)) if i >= 9 and m >= target)
+
+
 def test_unreached_target_keeps_the_checkpoint_and_a_larger_cap_resumes(minari_tmp, tmp_path):
     kw = dict(KW, out_dir=tmp_path / "work", target_returns=(0.0, 1e9))
     work = tmp_path / "work" / "Hopper-v5"
@@ -54,7 +60,8 @@ def test_unreached_target_keeps_the_checkpoint_and_a_larger_cap_resumes(minari_t
     assert int(buf.dones[:250].sum()) == len(_log(work))
     # The snapshot is at the first episode end whose recent mean met the target.
     simple = state["reached"]["simple"]
-    first = next(t for t, m in _log(work) if m >= 0.0)
+    first = _first_judged(work, 0.0)
+    assert first > _log(work)[0][0]  # not the first episode's end: its window was not full
     assert simple["timesteps"] == first and simple["target"] == 0.0
     assert state["snapshots"] == {str(first): f"snapshot_{first}.zip"}
     assert (work / f"snapshot_{first}.zip").is_file() and list(minari_tmp.iterdir()) == []
@@ -81,14 +88,14 @@ def test_unreached_target_keeps_the_checkpoint_and_a_larger_cap_resumes(minari_t
 
 
 def test_targets_met_at_once_share_a_snapshot_and_are_recorded(minari_tmp, tmp_path):
-    # Hopper's healthy reward makes any first episode's return > 1: both met at its end.
+    # Hopper's healthy reward makes any episode's return > 1: both met at the 10th's end.
     kw = dict(KW, steps=400, target_returns=(0.0, 1.0), out_dir=tmp_path / "work")
     out = collect_sac("Hopper-v5", dataset_version=3, **kw)
     assert out["datasets"] == ["confounded/hopper/simple-v3", "confounded/hopper/expert-v3"]
     assert out["work_dir"] == tmp_path / "work" / "Hopper-v5-v3"  # a version's own work dir
     work = out["work_dir"]
     state = json.loads((work / "state.json").read_text())
-    first = next(t for t, m in _log(work) if m >= 1.0)
+    first = _first_judged(work, 1.0)
     # Training ends at the last level's episode end, that step's transition unstored.
     assert _stored(_buffer(work)) == first - 1
     assert {v["timesteps"] for v in state["reached"].values()} == {first}

@@ -51,6 +51,30 @@ def test_a_collection_is_the_recipes_version_only_at_the_recipes_targets():
     assert recipe_version("Pendulum-v1", LEVELS, targets) == 0
 
 
+def test_a_warm_up_or_seed_of_ones_own_is_not_the_recipes_version(tmp_path):
+    from potentials.collect.behaviour_sac import DEFAULT_STEPS_PER_LEVEL, _validate
+
+    recipe = package_registry().tasks["Hopper-v5"].datasets
+    kw = dict(
+        target_returns=[recipe.target_returns[lv] for lv in LEVELS],
+        dataset_version=None,
+        steps_per_level=DEFAULT_STEPS_PER_LEVEL,
+        episodes_per_level=None,
+        out_dir=tmp_path,
+        checkpoint_every=10_000,
+        max_episode_steps=None,
+        ref_episodes=100,
+    )
+
+    def version(**changed):
+        args = {"seed": 0, "learning_starts": None, **changed}
+        return _validate("Hopper-v5", LEVELS, None, recipe.steps, **kw, **args).dataset_version
+
+    assert version() == recipe.version
+    assert version(learning_starts=500) == 0  # another warm-up: another behaviour policy
+    assert version(seed=1) == 0
+
+
 def test_collect_defaults_follow_the_recipe_and_given_settings_win():
     recipe = package_registry().tasks["Walker2d-v5"].datasets
     got = recipe_settings("Walker2d-v5", LEVELS, None, None, None)
