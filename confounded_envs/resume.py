@@ -11,13 +11,21 @@ and, on a rerun, continue only when the settings that define the work are unchan
 
 from __future__ import annotations
 
+import fcntl
+import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 from confounded_envs.errors import UserError
 
-__all__ = ["changed_settings", "MixedResumeError", "refuse_mixed_resume"]
+__all__ = [
+    "LOCK_FILE",
+    "changed_settings",
+    "lock_work_dir",
+    "MixedResumeError",
+    "refuse_mixed_resume",
+]
 
 
 class MixedResumeError(UserError):
@@ -59,3 +67,29 @@ def refuse_mixed_resume(
             f"{directory} holds a {what} with other settings ({', '.join(changed)}); "
             f"resuming would mix them. Use {fix}, or delete {directory} to start it over."
         )
+
+
+LOCK_FILE = ".lock"
+
+
+def lock_work_dir(directory: Path, doing: str) -> int:
+    """Hold ``directory``'s lock (an open descriptor; closing it releases the lock) while
+    one process works in it; ``doing`` says what, for the message ("trained").
+
+    Why: two processes in one run folder or collect work dir interleave their CSV rows
+    and snapshots (a command started twice, or a stopped executor whose workers still run).
+
+    Raises:
+        UserError: another process holds it.
+    """
+    directory.mkdir(parents=True, exist_ok=True)
+    fd = os.open(directory / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise UserError(
+            f"{directory} is being {doing} by another process; wait for it to finish or "
+            "stop it (then rerun this command to resume)"
+        ) from None
+    return fd

@@ -14,7 +14,6 @@ opened. Rerunning the same command:
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import os
 import shutil
@@ -35,9 +34,8 @@ from confounded_envs.benchmark.results import (
     run_dir,
 )
 from confounded_envs.benchmark.snapshots import find_snapshot, snapshot_step
-from confounded_envs.errors import UserError
 from confounded_envs.provenance import FIT_LIBRARIES, library_versions, source_revision
-from confounded_envs.resume import changed_settings, refuse_mixed_resume
+from confounded_envs.resume import changed_settings, lock_work_dir, refuse_mixed_resume
 
 if TYPE_CHECKING:
     import numpy as np
@@ -135,31 +133,6 @@ class JobContext:
             self.lock_fd = None
 
 
-LOCK_FILE = ".lock"
-
-
-def lock_run(directory: Path) -> int:
-    """Hold ``directory``'s lock (an open descriptor) while one process trains it.
-
-    Why: two processes training one run folder interleave their CSV rows and snapshots
-    (a command started twice, or a stopped executor whose workers still run).
-
-    Raises:
-        UserError: another process holds it.
-    """
-    directory.mkdir(parents=True, exist_ok=True)
-    fd = os.open(directory / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise UserError(
-            f"{directory} is being trained by another process; wait for it to finish or "
-            "stop it (then rerun this command to resume)"
-        ) from None
-    return fd
-
-
 def check_compatible(
     directory: Path, cfg: RunConfig, applied: dict[str, Any], engine: dict[str, Any] | None = None
 ) -> None:
@@ -207,7 +180,7 @@ def prepare_job(
     if done and done["timesteps"] >= cfg.total_steps:
         return JobResult.of(cfg, "skipped", timesteps=done["timesteps"])
     with contextlib.ExitStack() as cleanup:  # undone in reverse if anything below raises
-        lock = lock_run(directory)
+        lock = lock_work_dir(directory, "trained")
         cleanup.callback(os.close, lock)
         env = make_train_env(cfg)
         cleanup.callback(env.close)

@@ -3,6 +3,7 @@ the levels, write."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -10,6 +11,7 @@ from typing import Any
 import gymnasium as gym
 
 from confounded_envs.errors import UserError
+from confounded_envs.resume import lock_work_dir
 from potentials.collect.levels import (
     check_budgets,
     check_collectable,
@@ -198,8 +200,17 @@ def collect_sac(
 def _collect(
     run: SacRun, base_id: str, overwrite: bool, stop_after_steps: int | None, progress: bool
 ) -> dict[str, Any]:
+    lock = lock_work_dir(run.work, "used")  # by another collect of the same task
+    try:
+        return _collect_locked(run, base_id, overwrite, stop_after_steps, progress)
+    finally:
+        os.close(lock)
+
+
+def _collect_locked(
+    run: SacRun, base_id: str, overwrite: bool, stop_after_steps: int | None, progress: bool
+) -> dict[str, Any]:
     state = load_state(run)
-    run.work.mkdir(parents=True, exist_ok=True)
     train = train_to_budgets if run.target_returns is None else train_to_returns
     trained = train(run, state, progress, stop_after_steps)
     summary: dict[str, Any] = {

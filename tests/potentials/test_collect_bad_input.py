@@ -378,3 +378,19 @@ def test_train_log_resume_drops_a_torn_last_row_and_refuses_damage(tmp_path):
     path.write_text("\n".join([lines[0], "100,5.000,100", *lines[2:]]) + "\n")
     with pytest.raises(UserError, match=r"train_log.csv is damaged at data row 1; delete"):
         CsvLog(path, resume_at=300)
+
+
+def test_a_second_collect_of_the_same_work_dir_is_refused(minari_tmp, tmp_path):
+    import os
+
+    from confounded_envs.errors import UserError
+    from confounded_envs.resume import lock_work_dir
+    from potentials.collect import collect_sac
+
+    held = lock_work_dir(tmp_path / "work" / "Hopper-v5", "used")  # the first collect
+    try:
+        with pytest.raises(UserError, match=r"Hopper-v5 is being used by another process"):
+            collect_sac("Hopper-v5", budgets=(100,), levels=("x",), out_dir=tmp_path / "work")
+    finally:
+        os.close(held)
+    assert not any(minari_tmp.iterdir())  # refused before anything was written
