@@ -74,6 +74,9 @@ def _level_meta(run: SacRun, state: dict, i: int) -> dict[str, Any]:
         "target_return": reached["target"] if reached else "none (fixed budget)",
         "recent_mean_at_snapshot": reached["recent_mean"] if reached else "not recorded",
         "seed": run.seed,
+        # Where training resumed before this level's snapshot, each point reseeded as
+        # seed + step: what reproducing the snapshot needs besides the seed.
+        "resumed_at": ", ".join(str(p) for p in state.get("resumed_at", []) if p < b) or "none",
         "record_seed": _record_seed(run, i),
         "behaviour_policy": "SB3 SAC, full observation, stochastic actions",
         "actions": "stochastic (predict(deterministic=False))",

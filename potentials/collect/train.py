@@ -50,8 +50,13 @@ def _load_or_create(run: SacRun, state: dict[str, Any]) -> tuple[Any, int]:
     model = SAC.load(run.work / latest["model"], env=env, device="cpu")
     model.load_replay_buffer(run.work / latest["buffer"])
     grow_buffer(model, run.sac_kwargs["buffer_size"])
-    # A fresh seed per resume point: the resumed run is reproducible, if not identical.
+    # A fresh seed per resume point: the resumed run is reproducible, if not identical,
+    # given where it resumed; the points go into the datasets' metadata (state.json
+    # keeps them from the next checkpoint on, and a kill before it resumes here again).
     model.set_random_seed(run.seed + model.num_timesteps)
+    points = state.setdefault("resumed_at", [])
+    if model.num_timesteps not in points:
+        points.append(model.num_timesteps)
     log(f"resuming {run.base_id} from {model.num_timesteps} steps ({run.work})")
     return model, model.num_timesteps
 

@@ -95,6 +95,7 @@ def test_sac_levels_stop_and_resume(minari_tmp, tmp_path):
         ds = minari.load_dataset(ds_id)
         meta = ds.storage.metadata
         assert meta["budget"] == budget and meta["level"] in ds_id
+        assert meta["resumed_at"] == ("none" if budget == 200 else "200")  # before its snapshot
         assert "SAC" in meta["algorithm_name"] and "stochastic" in meta["actions"]
         assert ds.total_steps >= 150 and ds.env_spec.id == "Hopper-v5"
         assert meta["ref_max_score"] == pytest.approx(
