@@ -165,12 +165,13 @@ def save_checkpoint(
     m_name, b_name = f"latest_{t}.zip", f"replay_buffer_{t}.pkl"
     _save_model(model, work / m_name)
     _save_model(model, work / b_name, buffer=True)
-    old = state["latest"]
     state.update(timesteps=t, latest={"model": m_name, "buffer": b_name})
     atomic_json(work / "state.json", state)
-    if old and old["model"] != m_name:
-        for f in (old["model"], old["buffer"]):
-            (work / f).unlink(missing_ok=True)
+    # Every other checkpoint goes: the previous one, and any a kill left behind (between
+    # this write and the deletion, or mid-save), each up to a GB of replay buffer.
+    for f in [*work.glob("latest_*.zip"), *work.glob("replay_buffer_*.pkl")]:
+        if f.name not in (m_name, b_name):
+            f.unlink(missing_ok=True)
 
 
 def resolved_budgets(run: SacRun, state: dict[str, Any]) -> SacRun:

@@ -87,8 +87,11 @@ def test_sac_levels_stop_and_resume(minari_tmp, tmp_path):
     assert state["timesteps"] == 200 and set(state["snapshots"]) == {"200"}
     assert (work / "snapshot_200.zip").is_file() and (work / "replay_buffer_200.pkl").is_file()
     assert not (work / "latest_100.zip").exists()  # older checkpoints are cleaned up
+    for orphan in ("latest_150.zip", "replay_buffer_150.pkl"):  # a kill left them
+        (work / orphan).write_bytes(b"x")
 
     second = collect_sac("Hopper-v5", **kw)
+    assert not (work / "latest_150.zip").exists() and not (work / "replay_buffer_150.pkl").exists()
     assert second["resumed_from"] == 200 and second["timesteps"] == 400
     assert second["datasets"] == ["confounded/hopper/simple-v0", "confounded/hopper/expert-v0"]
     for ds_id, budget in zip(second["datasets"], (200, 400), strict=True):
