@@ -12,6 +12,8 @@
 # informativeness are measured on them), and the table in docs/datasets.md too:
 #   bash benchmarks/remake_datasets.sh samples
 #   bash benchmarks/remake_datasets.sh finish      # the table, then the samples
+# (the campaign driver runs `samples` only: the table in docs/datasets.md is the
+# session's to write and commit, with `finish`)
 # Logs: $LOGS/<task>.log (default ~/.cache/confounded-envs/remake). A task that stops at
 # its step cap ("did not reach its target") continues with a larger cap, e.g.
 #   STEPS_Ant=900000 bash benchmarks/remake_datasets.sh a

@@ -12,7 +12,7 @@ SAC levels (default)::
         --budgets 10000,40000,120000 --steps-per-level 100000
 
 trains one SB3 SAC policy (SB3 defaults; ``buffer_size`` capped at the largest
-budget, which changes nothing as the buffer never fills) and snapshots it at each
+budget, which changes nothing as the buffer never wraps) and snapshots it at each
 level: at the first episode end where the mean of the last 10 training returns
 reaches the level's target (``--target-returns``, by default the task's
 ``datasets:`` entry in registry.yaml), or at fixed budgets (``--budgets``). It records

@@ -45,7 +45,7 @@ def _positive(**values: int | None) -> None:
 
 
 def _sac_kwargs(max_budget: int, learning_starts: int | None) -> dict[str, Any]:
-    """SB3 defaults, except a buffer no larger than the run (it never fills anyway)."""
+    """SB3 defaults, except a buffer no larger than the run (it never wraps)."""
     kwargs: dict[str, Any] = {"buffer_size": min(1_000_000, max_budget)}
     if learning_starts is not None:
         if learning_starts < 0:

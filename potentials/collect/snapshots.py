@@ -108,12 +108,14 @@ def write_sac_levels(
     run: SacRun, env: gym.Env, recorded: dict, meta: dict, overwrite: bool
 ) -> list[str]:
     """Write the recorded levels as datasets; returns their IDs."""
+    ref_min = _ref_min(run, env)
+    _say_how_far_from_targets(run, recorded, ref_min)
     return write_levels(
         run.base_id,
         env,
         recorded,
         meta,
-        _ref_min(run, env),
+        ref_min,
         run.ref_episodes,
         algorithm=lambda lv: (
             f"SB3 SAC (defaults), full-state behaviour policy, snapshot at "
@@ -128,3 +130,18 @@ def write_sac_levels(
         overwrite=overwrite,
         version=run.dataset_version,
     )
+
+
+def _say_how_far_from_targets(run: SacRun, recorded: dict, ref_min: float) -> None:
+    """Log each level's recorded mean return beside its target, and a note where it lies
+    more than a quarter of the random-to-expert span away. Why: the target is judged on
+    the trailing mean of training returns, which lags a steep learning curve (HalfCheetah)
+    and is noisy on a flat one (Hopper), so the recorded level may sit either side."""
+    if run.target_returns is None:
+        return
+    span = max(run.target_returns) - ref_min
+    for lv, target in zip(run.levels, run.target_returns, strict=True):
+        mean = float(returns(recorded[lv]).mean())
+        far = abs(mean - target) > 0.25 * abs(span)
+        note = " (note: more than a quarter of the random-to-expert span away)" if far else ""
+        log(f"{run.base_id}: level {lv} recorded mean return {mean:.1f}, target {target:g}{note}")

@@ -194,3 +194,22 @@ def test_budgets_and_targets_exclude_each_other(capsys):
     assert "not allowed with argument" in capsys.readouterr().err
     with pytest.raises(UserError, match="not both"):
         collect_sac("Hopper-v5", budgets=(1, 2), target_returns=(1.0, 2.0))
+
+
+def test_each_level_is_logged_beside_its_target_with_a_note_when_far(capsys):
+    from types import SimpleNamespace
+
+    from potentials.collect.snapshots import _say_how_far_from_targets
+
+    run = SimpleNamespace(base_id="X-v0", levels=["a", "b"], target_returns=[10.0, 100.0])
+    ep = lambda r: {"rewards": np.full(4, r / 4)}  # noqa: E731
+    # span 100 - 0: a is 5 off (fine), b is 30 off (more than a quarter of it)
+    _say_how_far_from_targets(run, {"a": [ep(15.0)], "b": [ep(70.0)]}, ref_min=0.0)
+    a, b = capsys.readouterr().out.splitlines()
+    assert a.endswith("level a recorded mean return 15.0, target 10")
+    assert b.endswith(
+        "level b recorded mean return 70.0, target 100 (note: more than a "
+        "quarter of the random-to-expert span away)"
+    )
+    _say_how_far_from_targets(SimpleNamespace(target_returns=None), {}, 0.0)  # fixed budgets
+    assert capsys.readouterr().out == ""
