@@ -187,3 +187,61 @@ def test_sequence_settings_below_one_are_refused(field):
 
     with pytest.raises(UserError, match=f"{field} must be an integer > 0, got 0"):
         SACConfig(**{field: 0})
+
+
+def _stepped(encoder, z: torch.Tensor) -> torch.Tensor:
+    """An encoder's states over inputs ``z`` ``(n, B, T, d)``, one step at a time."""
+    h, hs = encoder.zeros(z.shape[1]), []
+    for t in range(z.shape[2]):
+        h = encoder.step(z[:, :, t], h)
+        hs.append(h)
+    return torch.stack(hs, 2)
+
+
+def test_each_loss_is_its_documented_equation_over_the_valid_steps():
+    """The module doc's equations, written out by hand for 2 seeds with padding and a
+    termination: the target's next state and action, (1 - terminated), the actor on its
+    own states, means over the valid steps only."""
+    n, b, length = 2, 2, 4
+    sac = RecurrentSAC(OBS, ACT, [0, 1], HYPER)  # the actor every update
+    g = torch.Generator().manual_seed(3)
+    batch = {
+        "obs": torch.randn(n, b, length, OBS, generator=g),
+        "action": torch.rand(n, b, length, ACT, generator=g) * 2 - 1,
+        "reward": torch.randn(n, b, length, generator=g),
+        "next_obs": torch.randn(n, b, length, OBS, generator=g),
+        "prev_action": torch.rand(n, b, length, ACT, generator=g) * 2 - 1,
+        "prev_reward": torch.randn(n, b, length, generator=g),
+        "terminated": torch.zeros(n, b, length),
+    }
+    batch["terminated"][0, 0, 3] = batch["terminated"][1, 1, 1] = 1.0
+    mask = torch.ones(n, b, length, dtype=torch.bool)
+    mask[0, 1, 2:] = mask[1, 1, 2:] = mask[1, 0, 3:] = False  # 6 and 5 valid steps
+    ref = copy.deepcopy(sac)  # the nets and noise streams before the update
+    out = sac.update(batch, mask)
+
+    first = torch.cat([batch["obs"][:, :, :1], batch["prev_action"][:, :, :1],
+                       batch["prev_reward"][:, :, :1, None]], -1)  # fmt: skip
+    rest = torch.cat([batch["next_obs"], batch["action"], batch["reward"][..., None]], -1)
+    z = torch.cat([first, rest], 2)  # z_0 = (o_0, a_-1, r_-1), z_j+1 = (o'_j, a_j, r_j)
+    flat = b * length
+    with torch.no_grad():
+        ha, hc, ht = (_stepped(e, z) for e in (ref.actor.encoder, ref.critic.encoder,
+                                               ref.critic_target.encoder))  # fmt: skip
+        now, nxt = (
+            (lambda hs: hs[:, :, :-1].reshape(n, flat, -1)),
+            (lambda hs: hs[:, :, 1:].reshape(n, flat, -1)),
+        )
+        next_a, next_logp = ref.actor.head.sample(nxt(ha), ref.noise(flat))
+        q_next = ref.critic_target.heads(nxt(ht), next_a).min(dim=1).values
+        done, r = batch["terminated"].reshape(n, flat), batch["reward"].reshape(n, flat)
+        y = r + HYPER.gamma * (1 - done) * (q_next - HYPER.alpha * next_logp)
+        q = ref.critic.heads(now(hc), batch["action"].reshape(n, flat, -1))
+        valid = mask.reshape(n, flat)
+        critic = [0.5 * sum(((q[i, k] - y[i])[valid[i]] ** 2).mean() for k in (0, 1))
+                  for i in range(n)]  # fmt: skip
+        a, logp = ref.actor.head.sample(now(ha), ref.noise(flat))
+        q_pi = sac.critic.heads(now(hc), a).min(dim=1).values  # the critic just updated
+        actor = [(HYPER.alpha * logp[i] - q_pi[i])[valid[i]].mean() for i in range(n)]
+    torch.testing.assert_close(out["critic_loss"], torch.stack(critic))
+    torch.testing.assert_close(out["actor_loss"], torch.stack(actor))
