@@ -196,3 +196,45 @@ def test_the_loaded_policy_replays_the_logged_evaluation(tmp_path):
     assert [float(v) for v in last[3:]] == pytest.approx(returns, rel=1e-6)
     with pytest.raises(UserError, match="load_recurrent_policy"):
         load_policy(_run_dir(cfg))
+
+
+def test_what_the_runner_stores_is_each_episodes_history_and_its_true_ends(tmp_path, monkeypatch):
+    """The stored transitions, as the runner hands them to the buffer: within an episode
+    each previous action and reward is the one before (zeros at its start) and the
+    episode number stays; it grows by one at each reset; only a fall is stored as a
+    termination, never a time-limit end (10 steps here), which bootstraps. (A fall is
+    Hopper-v5's unhealthy state: height <= 0.7 or |angle| >= 0.2, the masked
+    observation's first two dims; mask2 hides the thigh joint angle.)"""
+    import numpy as np
+
+    from confounded_envs.benchmark.engines.recurrent.buffer import SequenceBuffer
+
+    stored: list[tuple] = []
+    real = SequenceBuffer.add_step
+
+    def record(self, *args):
+        stored.append(tuple(np.array(a, copy=True) for a in args))
+        return real(self, *args)
+
+    monkeypatch.setattr(SequenceBuffer, "add_step", record)
+    run_job(_cfg(tmp_path))
+    fields = map(np.array, zip(*stored, strict=True))
+    obs, action, reward, next_obs, terminated, prev_a, prev_r, episode = fields
+    assert len(stored) == 120
+    starts = np.r_[0, np.flatnonzero(np.diff(episode)) + 1]
+    assert set(np.diff(episode)) <= {0, 1} and episode[0] >= 0
+    ends = np.r_[starts[1:] - 1, len(stored) - 1]
+    lengths = ends - starts + 1
+    fell = (next_obs[:, 0] <= 0.7) | (np.abs(next_obs[:, 1]) >= 0.2)
+    np.testing.assert_array_equal(terminated, fell)
+    assert set(np.flatnonzero(terminated)) <= set(ends)  # only at an episode's last step
+    timed_out = ends[(lengths == 10) & ~fell[ends]]
+    assert len(timed_out) >= 5  # ends that are truncations, stored as not terminated
+    for i in range(1, len(stored)):
+        if i in starts:  # a reset: memory starts again
+            assert not prev_a[i].any() and prev_r[i] == 0
+        else:  # the same episode goes on
+            np.testing.assert_array_equal(obs[i], next_obs[i - 1])
+            np.testing.assert_array_equal(prev_a[i], action[i - 1])
+            assert prev_r[i] == reward[i - 1]
+    assert not prev_a[0].any() and prev_r[0] == 0
