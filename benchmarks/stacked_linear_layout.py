@@ -13,10 +13,9 @@ it: the layout is patched in for the timing only.
 from __future__ import annotations
 
 import argparse
-import random
-import time
 
 import torch
+from interleaved import interleaved_ms, ratio_table  # benchmarks/ is the script's dir
 
 from confounded_envs.benchmark.engines.batched import nets
 from confounded_envs.benchmark.engines.batched.sac import BatchedSAC, SACHyper
@@ -52,26 +51,21 @@ def main() -> None:
     torch.set_num_threads(1)
     variants = {"baddbmm (the engine)": PLAIN, "transposed narrow layers": transposed_narrow}
     sac, batch = BatchedSAC(10, 3, list(range(5)), SACHyper()), _batch(5, 512)
-    ms: dict[str, list[float]] = {k: [] for k in variants}
-    for r in range(args.rounds):
-        order = list(variants)
-        random.Random(r).shuffle(order)
-        for name in order:
-            nets.StackedLinear.forward = variants[name]  # type: ignore[method-assign]
-            for _ in range(3):  # warm-up
-                sac.update(batch)
-            t = time.process_time()
-            for _ in range(args.updates):
-                sac.update(batch)
-            ms[name].append((time.process_time() - t) / args.updates * 1e3)
-    nets.StackedLinear.forward = PLAIN  # type: ignore[method-assign]
-    base = sorted(ms["baddbmm (the engine)"])[len(ms["baddbmm (the engine)"]) // 2]
-    print("| layout | ms per update (5 seeds), median | rounds | speed vs the engine |")
-    print("|---|---:|---|---:|")
-    for name, v in ms.items():
-        med = sorted(v)[len(v) // 2]
-        rounds = ", ".join(f"{x:.1f}" for x in v)
-        print(f"| {name} | {med:.1f} | {rounds} | {base / med:.2f}x |")
+
+    def update_with(layout):  # type: ignore[no-untyped-def]
+        def call() -> None:
+            nets.StackedLinear.forward = layout  # type: ignore[method-assign]
+            sac.update(batch)
+
+        return call
+
+    try:
+        ms = interleaved_ms(
+            {k: update_with(v) for k, v in variants.items()}, args.rounds, args.updates
+        )
+    finally:
+        nets.StackedLinear.forward = PLAIN  # type: ignore[method-assign]
+    print(ratio_table(ms, "baddbmm (the engine)", "ms per update (5 seeds)"))
 
 
 if __name__ == "__main__":
