@@ -41,7 +41,7 @@ class Stacked(RecurrentSAC):
         )
         return ha, hc, ht
 
-    def update(self, batch, mask):  # type: ignore[no-untyped-def]
+    def update(self, batch, mask):
         with _retained_graph():  # the actor's backward goes through the shared stack again
             return super().update(batch, mask)
 
@@ -55,11 +55,11 @@ def _retained_graph() -> Iterator[None]:
         loss.sum().backward(retain_graph=True)
         opt.step()
 
-    recurrent_sac.descend = descend  # type: ignore[assignment]
+    recurrent_sac.descend = descend
     try:
         yield
     finally:
-        recurrent_sac.descend = real  # type: ignore[assignment]
+        recurrent_sac.descend = real
 
 
 def _batch() -> tuple[dict[str, torch.Tensor], torch.Tensor]:

@@ -52,7 +52,7 @@ def main() -> None:
     variants = {"baddbmm (the engine)": PLAIN, "transposed narrow layers": transposed_narrow}
     sac, batch = BatchedSAC(10, 3, list(range(5)), SACHyper()), _batch(5, 512)
 
-    def update_with(layout):  # type: ignore[no-untyped-def]
+    def update_with(layout):
         def call() -> None:
             nets.StackedLinear.forward = layout  # type: ignore[method-assign]
             sac.update(batch)
