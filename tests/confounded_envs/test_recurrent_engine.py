@@ -166,9 +166,11 @@ def test_bad_recurrent_settings_fail_in_one_line_before_training(tmp_path, capsy
 
 
 def test_seq_len_is_checked_against_the_episode_limit_given(tmp_path):
+    too_long = _cfg(tmp_path, sac=replace(TINY_SAC, seq_len=11))
     with pytest.raises(UserError, match="longer than an episode.*give 1 to 10"):
-        plan_jobs([ENV], ["recurrent"], [0],
-                  _cfg(tmp_path, sac=replace(TINY_SAC, seq_len=11)))  # fmt: skip
+        plan_jobs([ENV], ["recurrent"], [0], too_long)
+    with pytest.raises(UserError, match="longer than an episode.*give 1 to 10"):
+        run_job(too_long)  # a job made without plan_jobs is refused too
 
 
 def test_the_loaded_policy_replays_the_logged_evaluation(tmp_path):

@@ -34,6 +34,7 @@ from confounded_envs.benchmark.engines.batched.snapshot import delete_buffer
 from confounded_envs.benchmark.engines.recurrent.buffer import SequenceBuffer
 from confounded_envs.benchmark.engines.recurrent.sac import RecurrentSAC, step_input
 from confounded_envs.benchmark.evaluation import eval_index_of, eval_seeds
+from confounded_envs.benchmark.plan import check_seq_len
 from confounded_envs.benchmark.runner import JobContext
 from confounded_envs.benchmark.tensorboard import LOSS_EVERY
 
@@ -161,6 +162,7 @@ def run_recurrent(
         the step every seed reached.
     """
     cfg = jobs[0].cfg
+    check_seq_len(cfg.env_id, cfg)  # also where plan_jobs was not the way in
     sac, members, start = _setup(jobs, applied)
     bar = None
     if progress == "bar":
