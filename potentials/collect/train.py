@@ -4,6 +4,7 @@ from the work dir."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -154,7 +155,7 @@ def train_to_returns(
             checkpoint is kept, so a rerun with a larger cap continues from it.
     """
     assert run.target_returns is not None
-    _forget_after_checkpoint(state)
+    _forget_after_checkpoint(state, run.work)
     model, resumed_from, csv_log, bar = _start(run, state, progress)
     levels = zip(run.levels, run.target_returns, strict=True)
     pending = [(lv, r) for lv, r in levels if lv not in state["reached"]]
@@ -187,8 +188,9 @@ def train_to_returns(
     return Trained(resumed_from, model.num_timesteps, stopped and bool(pending))
 
 
-def _forget_after_checkpoint(state: dict[str, Any]) -> None:
-    """Drop the levels reached after the checkpoint a resume starts from.
+def _forget_after_checkpoint(state: dict[str, Any], work: Path) -> None:
+    """Drop the levels reached after the checkpoint a resume starts from, and their
+    snapshot files in ``work``.
 
     Why: the resumed run is reseeded there and takes another path; a level reached on
     the killed path past that step would mix the two (and ``train_log.csv``, cut at the
@@ -199,7 +201,7 @@ def _forget_after_checkpoint(state: dict[str, Any]) -> None:
         if r["timesteps"] > t:
             del state["reached"][lv]
     for step in [k for k in state["snapshots"] if int(k) > t]:
-        del state["snapshots"][step]
+        (work / state["snapshots"].pop(step)).unlink(missing_ok=True)
 
 
 def _snapshot_level(

@@ -72,6 +72,7 @@ def test_unreached_target_keeps_the_checkpoint_and_a_larger_cap_resumes(minari_t
     forged = json.loads(json.dumps(state))
     forged["reached"]["simple"]["timesteps"] = 260
     forged["snapshots"]["260"] = "snapshot_260.zip"
+    (work / "snapshot_260.zip").write_bytes(b"x")  # the killed path's snapshot file
     (work / "state.json").write_text(json.dumps(forged))
 
     # A larger cap continues from the checkpoint (its buffer grown); other targets are refused.
@@ -80,6 +81,7 @@ def test_unreached_target_keeps_the_checkpoint_and_a_larger_cap_resumes(minari_t
     again = json.loads((work / "state.json").read_text())
     assert again["timesteps"] == 400 and again["reached"]["simple"]["timesteps"] == 250
     assert "260" not in again["snapshots"] and "250" in again["snapshots"]
+    assert not (work / "snapshot_260.zip").exists()  # forgotten with its level
     assert _stored(_buffer(work)) == 400 == _buffer(work).buffer_size
     ts = [t for t, _ in _log(work)]
     assert ts == sorted(ts) and ts[-1] > 250
