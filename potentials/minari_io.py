@@ -315,7 +315,7 @@ def write_dataset(
     spec = env if isinstance(env, str) else env.spec
     # Written whole beside the root, then moved in with one rename: a kill mid-write
     # leaves no half dataset where is_local() would find it and a rerun would keep it.
-    staging_root = staging_root_of(datasets_root())
+    staging_root = staging_root_of(datasets_root().resolve())  # "." has no name to extend
     staged = staging_root / dataset_id
     shutil.rmtree(staged, ignore_errors=True)  # a killed write's leftovers
     try:
