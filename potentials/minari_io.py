@@ -62,6 +62,7 @@ ADROIT_DATASETS = {
     ),
 }
 DEFAULT_TIMEOUT_S = 5.0
+STAGING = ".staging"  # the hidden folder of the datasets root that writes go through
 
 
 class DatasetNotFoundError(UserError, FileNotFoundError):
@@ -313,9 +314,9 @@ def write_dataset(
     if not buffers:
         raise UserError(f"no episodes to write for {dataset_id}; pass at least one episode.")
     spec = env if isinstance(env, str) else env.spec
-    # Written whole beside the root, then moved in with one rename: a kill mid-write
-    # leaves no half dataset where is_local() would find it and a rerun would keep it.
-    staging_root = staging_root_of(datasets_root().resolve())  # "." has no name to extend
+    # Written whole in a hidden folder of the root, then moved in with one rename: a kill
+    # mid-write leaves no half dataset where is_local() would find it and a rerun keep it.
+    staging_root = staging_root_of(datasets_root())
     staged = staging_root / dataset_id
     shutil.rmtree(staged, ignore_errors=True)  # a killed write's leftovers
     try:
@@ -347,10 +348,10 @@ def write_dataset(
 
 
 def staging_root_of(root: Path) -> Path:
-    """Where :func:`write_dataset` writes before the rename: ``<root>.staging``, beside the
-    root (on its file system, so the rename is atomic) and outside it (so Minari's
-    listing of the root never sees a dataset being written)."""
-    return root.with_name(root.name + ".staging")
+    """Where :func:`write_dataset` writes before the rename: ``<root>/.staging``, inside
+    the root (on its file system, so the rename is atomic) and hidden (Minari's listing
+    skips hidden folders, and so does ``collect --report``)."""
+    return root / STAGING
 
 
 @contextmanager

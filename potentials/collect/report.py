@@ -22,7 +22,7 @@ def _local_ids(prefix: str) -> list[str]:
     ids = []
     for data in sorted(root.glob("**/data/metadata.json")):
         ds = data.parent.parent.relative_to(root).as_posix()
-        if ds.startswith(prefix):
+        if ds.startswith(prefix) and not any(part.startswith(".") for part in ds.split("/")):
             ids.append(ds)
     return ids
 

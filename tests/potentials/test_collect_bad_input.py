@@ -277,7 +277,8 @@ def test_a_write_killed_midway_leaves_no_dataset_and_an_overwrite_keeps_the_old(
     two = {**ep, "rewards": np.ones(3)}
     write_dataset(ds, [ep, two], "Hopper-v5", algorithm_name="t", description="2", overwrite=True)
     assert minari.load_dataset(ds).total_episodes == 2
-    assert [p.name for p in minari_tmp.iterdir()] == ["confounded"]  # no staging in the root
+    staged = minari_tmp / ".staging"  # hidden: Minari's listing skips it
+    assert minari.list_local_datasets().keys() == {ds} and not list(staged.rglob("data"))
 
 
 def test_work_dir_defaults_to_the_user_cache(monkeypatch, tmp_path):
