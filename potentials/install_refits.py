@@ -44,6 +44,7 @@ import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 
@@ -52,6 +53,9 @@ from confounded_envs.checkpoints import checkpoint_paths, load_checkpoint, sha25
 from confounded_envs.errors import UserError, run_cli
 from confounded_envs.registry import CONSTANT_SOURCE, PACKAGE_DIR, package_registry
 from potentials.replacement import Choice, add_judging_args, choose, emit, table
+
+if TYPE_CHECKING:
+    from confounded_envs.benchmark.prereg import Plan
 
 __all__ = [
     "PRETRAINED",
@@ -140,19 +144,33 @@ def _steps_done(run: Path) -> int:
         return 0
 
 
-def _finished_runs(roots: Iterable[Path]) -> dict[tuple[str, str, int], int]:
+def _config(run: Path) -> dict:
+    try:
+        data = json.loads((run / "config.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _finished_runs(roots: Iterable[Path], plan: Plan) -> dict[tuple[str, str, int], int]:
     """(env, arm, seed) -> the most steps of a finished ``<env>/<arm>/seed<k>`` folder
-    under ``roots``: a plan's run is one that reached the plan's budget (a pilot's run
-    of the same seed at a smaller budget is not; a longer run is, as ``summarize --plan``
-    caps its evaluations at the budget)."""
+    under ``roots`` that evaluated as ``plan`` does (its cadence and episodes, as
+    ``summarize --plan`` requires): a plan's run is one that reached the plan's budget.
+    A pilot's run of the same seed, evaluated otherwise or at a smaller budget, is not;
+    a longer run is, as ``summarize --plan`` caps its evaluations at the budget."""
+    wanted = {"eval_every": plan.eval_every, "eval_episodes": plan.eval_episodes}
     out: dict[tuple[str, str, int], int] = {}
     for root in roots:
         if not root.is_dir():
             continue
         for run in root.rglob("seed*"):
-            if run.is_dir() and run.name[4:].isdigit() and _finished(run):
-                key = (run.parent.parent.name, run.parent.name, int(run.name[4:]))
-                out[key] = max(out.get(key, 0), _steps_done(run))
+            if not (run.is_dir() and run.name[4:].isdigit() and _finished(run)):
+                continue
+            config = _config(run)
+            if any(v is not None and config.get(k) != v for k, v in wanted.items()):
+                continue
+            key = (run.parent.parent.name, run.parent.name, int(run.name[4:]))
+            out[key] = max(out.get(key, 0), _steps_done(run))
     return out
 
 
@@ -168,7 +186,7 @@ def plans_open(
     from confounded_envs.benchmark.envs import base_id_of
     from confounded_envs.benchmark.prereg import load_plan
 
-    done, lines = None, []
+    lines = []
     for path in sorted(plans.glob("plan_*.yaml")):
         try:
             plan = load_plan(path)
@@ -177,7 +195,7 @@ def plans_open(
         arms = sorted(arms_loading(method) & set(plan.arms))
         if plan.env != env_id or plan.name in set(ended) or not arms:
             continue
-        done = _finished_runs(roots) if done is None else done
+        done = _finished_runs(roots, plan)
         left = [
             (arm, seed)
             for arm in arms

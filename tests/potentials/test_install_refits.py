@@ -24,10 +24,11 @@ from potentials.replacement import Choice, Judged
 ID = "ConfoundedHopper-v5-mask2"
 
 
-def _run(root, name, sha, done=False, eval_csv=True):
+def _run(root, name, sha, done=False, eval_csv=True, eval_every=100):
     run = root / name
     run.mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({"applied": {"potential_sha256": sha}}))
+    config = {"applied": {"potential_sha256": sha}, "eval_every": eval_every}
+    (run / "config.json").write_text(json.dumps(config))
     if eval_csv:
         (run / "eval.csv").write_text("timesteps,mean_return\n")
     if done:
@@ -205,5 +206,8 @@ def test_a_plan_whose_planned_runs_are_not_all_finished_keeps_its_potential(tmp_
     assert len(plans_open(ID, "causal", runs, plans)) == 1  # short of the plan's 1000
     (short / "done.json").write_text("{damaged")  # reads as unfinished: still kept out
     assert len(plans_open(ID, "causal", runs, plans)) == 1
+    (pilot / "done.json").write_text('{"timesteps": 2000}')
+    (pilot / "config.json").write_text(json.dumps({"eval_every": 50}))  # evaluated otherwise
+    assert len(plans_open(ID, "causal", runs, plans)) == 1  # so not one of the plan's
     (runs[0] / ID / "constant" / "seed1" / "done.json").write_text('{"timesteps": 1000}')
     assert plans_open(ID, "causal", runs, plans) == []
