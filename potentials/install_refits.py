@@ -85,12 +85,17 @@ class RunUse:
     finished: bool
 
 
-def _applied_sha(config: Path) -> str | None:
+def _config(run: Path) -> dict:
+    """``run``'s ``config.json``; empty when unreadable (a damaged file: not ours to judge)."""
     try:
-        data = json.loads(config.read_text())
+        data = json.loads((run / "config.json").read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None  # not a run's config (a fit's, a damaged file): not ours to judge
-    applied = data.get("applied") if isinstance(data, dict) else None
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _applied_sha(run: Path) -> str | None:
+    applied = _config(run).get("applied")  # a fit's config has none
     return applied.get("potential_sha256") if isinstance(applied, dict) else None
 
 
@@ -105,7 +110,7 @@ def runs_using(sha256: str, roots: Iterable[Path]) -> list[RunUse]:
             continue
         for config in root.rglob("config.json"):
             run = config.parent
-            if _applied_sha(config) == sha256:
+            if _applied_sha(run) == sha256:
                 found[run.resolve()] = RunUse(run, _finished(run))
     return sorted(found.values(), key=lambda u: str(u.run))
 
@@ -142,14 +147,6 @@ def _steps_done(run: Path) -> int:
         return int(float(rows[-1]["timesteps"])) if rows else 0
     except (OSError, KeyError, ValueError, TypeError, UserError):
         return 0
-
-
-def _config(run: Path) -> dict:
-    try:
-        data = json.loads((run / "config.json").read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return {}
-    return data if isinstance(data, dict) else {}
 
 
 def _finished_runs(roots: Iterable[Path], plan: Plan) -> dict[tuple[str, str, int], int]:
