@@ -155,7 +155,7 @@ def _finished_runs(roots: Iterable[Path], plan: Plan) -> dict[tuple[str, str, in
     ``summarize --plan`` requires): a plan's run is one that reached the plan's budget.
     A pilot's run of the same seed, evaluated otherwise or at a smaller budget, is not;
     a longer run is, as ``summarize --plan`` caps its evaluations at the budget."""
-    wanted = {"eval_every": plan.eval_every, "eval_episodes": plan.eval_episodes}
+    wanted = plan.eval_settings
     out: dict[tuple[str, str, int], int] = {}
     for root in roots:
         if not root.is_dir():
@@ -164,7 +164,7 @@ def _finished_runs(roots: Iterable[Path], plan: Plan) -> dict[tuple[str, str, in
             if not (run.is_dir() and run.name[4:].isdigit() and _finished(run)):
                 continue
             config = _config(run)
-            if any(v is not None and config.get(k) != v for k, v in wanted.items()):
+            if any(config.get(k) != v for k, v in wanted.items()):
                 continue
             key = (run.parent.parent.name, run.parent.name, int(run.name[4:]))
             out[key] = max(out.get(key, 0), _steps_done(run))

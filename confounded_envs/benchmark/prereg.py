@@ -92,6 +92,14 @@ class Plan:
     futility: str | float | None
 
     @property
+    def eval_settings(self) -> dict[str, int]:
+        """How the plan's runs must evaluate (``eval_every``, and ``eval_episodes`` where
+        the plan fixes it): one owner for what ``summarize --plan`` and
+        ``install_refits`` check in a run's config."""
+        wanted = {"eval_every": self.eval_every, "eval_episodes": self.eval_episodes}
+        return {k: v for k, v in wanted.items() if v is not None}
+
+    @property
     def sides(self) -> int:
         return 2 if self.primary.alternative == "two-sided" else 1
 

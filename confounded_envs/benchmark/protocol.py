@@ -100,14 +100,14 @@ def protocol_problems(plan: Plan, roots: Sequence[Path]) -> list[str]:
         for key, value in protocol_of(config).items():
             group = (key, learner if key in LEARNER_KEYS else "")
             seen.setdefault(group, {}).setdefault(json.dumps(value, sort_keys=True), path.parent)
-    wanted = {"eval_every": plan.eval_every, "eval_episodes": plan.eval_episodes}
+    wanted = plan.eval_settings
     problems = []
     for (key, learner), values in seen.items():
         if len(values) > 1:
             cases = "; ".join(f"{v} in {run}" for v, run in values.items())
             among = f" of the {learner} arm" if learner else ""
             problems.append(f"{key} differs between the runs{among}: {cases}")
-        elif wanted.get(key) is not None and json.loads(next(iter(values))) != wanted[key]:
+        elif key in wanted and json.loads(next(iter(values))) != wanted[key]:
             ((value, run),) = values.items()
             problems.append(f"{key} is {value} in the runs ({run}), {wanted[key]} in the plan")
     return problems
