@@ -335,6 +335,16 @@ def commands(registry) -> list[str]:
     return out
 
 
+# The commands are each checkpoint's hash-protected record, so they keep the folder the
+# fits wrote to then; the note tells a reader copying one where the package's are now.
+COMMANDS_NOTE = (
+    "As each checkpoint's metadata recorded them when it was fitted. The package's "
+    "potentials then lived in `confounded_envs/checkpoints/`; they are now in "
+    "`confounded_envs/pretrained/`, where `scripts/pretrain_potentials.py` writes by "
+    "default: to refit one into the package, use that script, or give `--out "
+    "confounded_envs/pretrained`."
+)
+
 PREAMBLE = """# Packaged potentials
 
 Made by `scripts/pretrain_potentials.py` (the `potentials.fit` commands are listed
@@ -413,7 +423,7 @@ def report(
         + ["", "## All checkpoints", ""]
         + head
         + rows(registry)
-        + ["", "Commands:", ""]
+        + ["", "Commands:", "", COMMANDS_NOTE, ""]
         + commands(registry)
     )
     return PREAMBLE + "\n".join(body) + "\n"

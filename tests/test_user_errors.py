@@ -274,3 +274,17 @@ def test_make_test_sample_bad_input_is_one_line(args, message):
         text=True,
     )
     assert r.returncode == 2 and message in r.stderr.splitlines()[-1], r.stderr  # the last line
+
+
+def test_pretrain_potentials_without_an_env_is_refused():
+    # Without --env its loop fits nothing; it once exited 0, looking like a finished refit.
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "pretrain_potentials.py"), "--budget", "paper"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2, r.stderr
+    assert "name the confounded IDs to fit with --env" in r.stderr.splitlines()[-1], r.stderr
