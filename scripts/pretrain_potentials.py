@@ -152,8 +152,10 @@ def main() -> None:
     )
     args = p.parse_args()
     if not args.env:  # without it the loop below would do nothing and exit 0
-        p.error("name the confounded IDs to fit with --env (repeat it), e.g. --env "
-                "ConfoundedHopper-v5-mask2")
+        p.error(
+            "name the confounded IDs to fit with --env (repeat it), e.g. --env "
+            "ConfoundedHopper-v5-mask2"
+        )
     args.out = args.out.expanduser().resolve()
     if args.register and args.out != OUT:
         p.error(f"--register registers the package's checkpoints ({OUT}); drop --out or --register")
