@@ -175,7 +175,8 @@ def test_existing_checkpoints_directory_does_not_warn(tiny_checkpoint_dir, monke
     monkeypatch.setenv(CHECKPOINTS_ENV_VAR, str(tiny_checkpoint_dir))
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
-        find_checkpoint(ID, "causal")
+        entry = find_checkpoint(ID, "causal")
+    assert entry is not None and entry.path == tiny_checkpoint_dir / ID / "causal.safetensors"
 
 
 def test_missing_registry_file_in_env_var_is_an_error(tmp_path, monkeypatch):

@@ -102,6 +102,41 @@ def test_runner_trains_and_evaluates_each_method(tmp_path, checkpoint_dir, metho
         assert np.allclose(train["return"], train["shaped_return"])
 
 
+def _buffer_rewards(run_dir) -> tuple[np.ndarray, np.ndarray]:
+    """A kept batched-engine buffer's rewards and terminations, in the order added."""
+    chunks = sorted((run_dir / "buffer").glob("*.npz"), key=lambda f: int(f.stem.split("-")[0]))
+    data = [np.load(f) for f in chunks]
+    return (np.concatenate([d["reward"] for d in data]),
+            np.concatenate([d["terminated"] for d in data]))  # fmt: skip
+
+
+@pytest.mark.parametrize("method", ["constant", "causal"])
+def test_batched_engine_learns_from_the_shaped_reward(tmp_path, checkpoint_dir, method):
+    # What the learner sees, not what the log says: the replay buffer's rewards. The
+    # warm-up's 50 steps take uniform actions from the seed's own stream, so every arm
+    # visits the same states there, and the arms' rewards differ by the shaping alone.
+    runs = tmp_path / "runs"
+    for m in ("none", method):
+        cfg = RunConfig(ENV, m, 0, out=str(runs), checkpoint_dir=str(checkpoint_dir),
+                        engine="batched", keep_buffers=True, **TINY)  # fmt: skip
+        assert run_job(cfg).status == "finished"
+    base, _ = _buffer_rewards(runs / ENV / "none" / "seed0")
+    # The unshaped arm's buffer holds the true reward: its episodes' logged returns.
+    train = pd.read_csv(runs / ENV / "none" / "seed0" / "train.csv")
+    end = int(train["timesteps"].iloc[-1])
+    assert base[:end].sum() == pytest.approx(train["return"].sum(), rel=1e-5)
+    shaped, terminated = _buffer_rewards(runs / ENV / method / "seed0")
+    warm = TINY_SAC.learning_starts
+    gap, falls = shaped[:warm] - base[:warm], terminated[:warm].astype(bool)
+    if method == "constant":
+        # phi = c = 1.5 (gamma_pbrs 1): 0 a step, -beta c at a fall (phi = 0 there).
+        assert falls.any()
+        np.testing.assert_allclose(gap[falls], -0.15, atol=1e-5)
+        np.testing.assert_allclose(gap[~falls], 0.0, atol=1e-5)
+    else:
+        assert np.abs(gap[~falls]).max() > 1e-3  # a state-dependent potential moves it
+
+
 def test_critic_and_actor_learning_rates(tmp_path):
     cfg = RunConfig(ENV, "none", 0, max_episode_steps=30)
     env = make_train_env(cfg)

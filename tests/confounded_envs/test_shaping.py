@@ -253,11 +253,17 @@ def test_env_variables_point_at_user_checkpoints(tiny_checkpoint_dir, tmp_path, 
     env = gym.make(ID, shaping="causal")
     _, info = env.reset(seed=0)
     assert np.isfinite(info["potential"])
+    # The package ships a causal and a trex potential for this ID too: only the path
+    # shows which one was loaded.
+    source = env.get_wrapper_attr("potential").source
+    assert source == tiny_checkpoint_dir / ID / "causal.safetensors"
     monkeypatch.delenv(CHECKPOINTS_ENV_VAR)
     reg = tmp_path / "user.yaml"
     add_checkpoint_entry(reg, ID, "trex", tiny_checkpoint_dir / ID / "trex.safetensors")
     monkeypatch.setenv(REGISTRY_ENV_VAR, str(reg))
-    assert gym.make(ID, shaping="trex").get_wrapper_attr("beta") == 1.0
+    trex = gym.make(ID, shaping="trex")
+    assert trex.get_wrapper_attr("potential").source == tiny_checkpoint_dir / ID / "trex.safetensors"
+    assert trex.get_wrapper_attr("beta") == 1.0
 
 
 def test_checkpoint_metadata_is_json_with_all_fields(tiny_checkpoint_dir):
