@@ -47,6 +47,23 @@ def test_shaping_telescopes_on_terminated_episode():
         np.testing.assert_allclose(r, info["original_reward"] + info["shaping_reward"])
 
 
+def test_original_reward_is_the_unwrapped_tasks_reward():
+    # r = original + shaping is true of any split; this ties "original" to Hopper itself.
+    env, plain = gym.make(ID, shaping=phi_height, beta=0.3), gym.make("Hopper-v5")
+    env.reset(seed=3)
+    plain.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a = rng.uniform(-1, 1, 3)
+        _, r, term, trunc, info = env.step(a)
+        _, r_plain, term_plain, trunc_plain, _ = plain.step(a)
+        assert info["original_reward"] == r_plain and (term, trunc) == (term_plain, trunc_plain)
+        assert r != r_plain  # the shaped reward reaches the agent
+        if term or trunc:
+            break
+    assert term, "a random Hopper falls within 200 steps"
+
+
 def test_truncation_keeps_the_real_potential():
     env = gym.make(ID, shaping=phi_height, beta=1.0, max_episode_steps=5)
     phi0, steps = _episode(env, seed=1)
@@ -59,12 +76,15 @@ def test_truncation_keeps_the_real_potential():
 
 def test_gamma_pbrs_and_info_fields():
     env = gym.make(ID, shaping=phi_height, beta=2.0, gamma_pbrs=0.9)
-    _, info0 = env.reset(seed=0)
-    _, r, term, _, info = env.step(env.action_space.sample())
+    obs0, info0 = env.reset(seed=0)
+    obs1, r, term, _, info = env.step(env.action_space.sample())
     assert not term
-    np.testing.assert_allclose(
-        info["shaping_reward"], 2.0 * (0.9 * info["potential"] - info0["potential"])
-    )
+    # phi from the observations the agent got (dim 0, torso height, is not masked), not
+    # from the wrapper's own info.
+    assert info0["potential"] == pytest.approx(10 * obs0[0], rel=1e-12)
+    assert info["potential"] == pytest.approx(10 * obs1[0], rel=1e-12)
+    np.testing.assert_allclose(info["shaping_reward"], 2.0 * (0.9 * 10 * obs1[0] - 10 * obs0[0]))
+    np.testing.assert_allclose(r, info["original_reward"] + info["shaping_reward"])
     assert set(info) >= {"original_reward", "shaping_reward", "potential", "hidden_obs"}
 
 
@@ -150,6 +170,25 @@ def test_actor_critic_potential_is_deterministic(tmp_path):
     np.testing.assert_array_equal(v, pot(obs))
 
 
+def _same_infos(iv, is_, done, mode):
+    """The twin's info arrays against SyncVectorEnv over single-env wrappers. The twin
+    reports every row on every step (as Gymnasium's vector RecordEpisodeStatistics does);
+    the sync env leaves out a NEXT_STEP reset row (whose reward is 0) and moves a
+    SAME_STEP finished row's step info into ``final_info``."""
+    for key in ("shaping_reward", "original_reward"):
+        assert iv[f"_{key}"].all()
+        here = is_[f"_{key}"]
+        np.testing.assert_allclose(iv[key][here], is_[key][here], rtol=1e-6, atol=1e-6)
+        if mode == AutoresetMode.NEXT_STEP:
+            np.testing.assert_array_equal(iv[key][~here], 0.0)
+        else:
+            assert np.array_equal(~here, done)
+            if done.any():
+                final = is_["final_info"]
+                np.testing.assert_allclose(iv[key][done], final[key][done], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(iv["potential"], is_["potential"], rtol=1e-6, atol=1e-6)
+
+
 def _vec_vs_single(shaping, mode, steps=300, n=3, **kw):
     vec = gym.make_vec(
         ID,
@@ -170,7 +209,7 @@ def _vec_vs_single(shaping, mode, steps=300, n=3, **kw):
     vec.reset(seed=seeds)
     singles.reset(seed=seeds)
     rng = np.random.default_rng(0)
-    dones = 0
+    falls = cuts = 0
     for _ in range(steps):
         a = rng.uniform(-1, 1, size=(n, 3))
         ov, rv, tv, trv, iv = vec.step(a)
@@ -178,8 +217,11 @@ def _vec_vs_single(shaping, mode, steps=300, n=3, **kw):
         np.testing.assert_array_equal(ov, os_)
         np.testing.assert_allclose(rv, rs, rtol=1e-6, atol=1e-6)
         np.testing.assert_array_equal(tv, ts)
-        dones += int((tv | trv).sum())
-    assert dones > 5  # both terminations and truncations were crossed
+        np.testing.assert_array_equal(trv, trs)
+        _same_infos(iv, is_, ts | trs, mode)
+        falls += int(tv.sum())
+        cuts += int((trv & ~tv).sum())
+    assert falls > 0 and cuts > 0  # both kinds of episode end were crossed
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
@@ -262,7 +304,8 @@ def test_env_variables_point_at_user_checkpoints(tiny_checkpoint_dir, tmp_path, 
     add_checkpoint_entry(reg, ID, "trex", tiny_checkpoint_dir / ID / "trex.safetensors")
     monkeypatch.setenv(REGISTRY_ENV_VAR, str(reg))
     trex = gym.make(ID, shaping="trex")
-    assert trex.get_wrapper_attr("potential").source == tiny_checkpoint_dir / ID / "trex.safetensors"
+    trex_file = tiny_checkpoint_dir / ID / "trex.safetensors"
+    assert trex.get_wrapper_attr("potential").source == trex_file
     assert trex.get_wrapper_attr("beta") == 1.0
 
 

@@ -36,6 +36,14 @@ class VectorPotentialShapedReward(VectorWrapper, gym.utils.RecordConstructorArgs
     where it terminates or truncates, the episode's total; under ``NEXT_STEP`` it is 0
     again on the step that only resets the sub-env.
 
+    ``original_reward``, ``shaping_reward``, ``potential`` and ``original_return`` are
+    arrays over every sub-env on every step (their ``_key`` masks all true), as
+    Gymnasium's vector ``RecordEpisodeStatistics`` reports at the top level. A
+    ``SyncVectorEnv`` over single-env wrappers gives the same values but masks a
+    ``NEXT_STEP`` reset row out (here its reward and shaping are 0) and moves a
+    ``SAME_STEP`` finished row's step info into ``info["final_info"]`` (here it stays
+    at the top level, beside the reset row's ``potential``).
+
     Example:
         >>> import gymnasium as gym
         >>> envs = VectorPotentialShapedReward(gym.make_vec("Hopper-v5", 2), lambda o: o[0])
