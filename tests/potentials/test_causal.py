@@ -60,7 +60,11 @@ def test_alternatives_are_pushed_away_clipped_and_p_is_relative_density():
     raw = torch.tanh(mu + log_std.exp() * torch.randn((25, 32, 3), generator=gen))
     gap = raw - x
     pushed = torch.where(gap.abs() < 0.1, x + torch.where(gap >= 0, 0.1, -0.1), raw).clamp(-1, 1)
-    dist_ok = ((pushed - x).abs() >= 0.1 - 1e-6) | (pushed.abs() == 1.0)
+    # The alternatives the fit uses are these, and they keep the gap rule.
+    _, x_alt, _ = relative_density(policy, s, x, cfg, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(x_alt, pushed)
+    assert (gap.abs() < 0.1).any()  # some were pushed
+    dist_ok = ((x_alt - x).abs() >= 0.1 - 1e-6) | (x_alt.abs() == 1.0)
     assert dist_ok.all()
     lp = policy.log_prob_from(mu, log_std, x).clamp(-50, -0.01)
     lp_alt = policy.log_prob_from(mu, log_std, pushed).clamp(-50, -0.01)
@@ -87,7 +91,12 @@ def test_target_formula_on_known_numbers():
     # row 1 (terminal): 0.5*1 + 0.5*3 = 2.0 (V_not never below V(s'): irrelevant here)
     torch.testing.assert_close(got, torch.tensor([4.25, 2.0]))
     clipped = _target(_ConstV(), p, s_alt, s_next, y, done, b=3.0, vmin=-1, vmax=3, cfg=cfg)
-    assert clipped.max() <= 3.0
+    # V clamped: alternatives (1, 3); row 0: 0.5 + 0.75*(3 + 0.5*3) = 3.875, clipped to 3
+    torch.testing.assert_close(clipped, torch.tensor([3.0, 2.0]))
+    floor = _target(_ConstV(), p, s_alt, s_next, y, done, b=3.0, vmin=2.5, vmax=10, cfg=cfg)
+    # V(s') = 2 raised to 2.5: row 0: 0.25*(1 + 0.5*2.5) + 0.75*(3 + 0.5*4) = 4.3125;
+    # row 1 (terminal): 2.0, raised to the floor 2.5
+    torch.testing.assert_close(floor, torch.tensor([4.3125, 2.5]))
 
 
 @pytest.mark.slow  # ~7 s on one thread (481 s with the 2 threads it used to set)
