@@ -174,16 +174,25 @@ def rliable_interval(data: Any, metric: Any, reps: int, confidence: float, seed:
         from rliable import library as rly
     except ImportError as e:
         raise ImportError(RLIABLE_MISSING) from e
-    with warnings.catch_warnings():
-        # rliable passes arch a RandomState, which arch deprecates; the CIs are the same.
-        warnings.filterwarnings("ignore", message="random_state is deprecated")
-        _, ci = rly.get_interval_estimates(
-            {"m": data},
-            metric,
-            reps=reps,
-            confidence_interval_size=confidence,
-            random_state=np.random.RandomState(seed),
-        )
+    # NOTE: for a tuple of arrays (per-env lists, two arms) rliable 1.2 resamples in
+    # StratifiedIndependentBootstrap._get_indices with np.random.choice, numpy's global
+    # stream, whatever random_state says: unseeded, the same table gave other CIs on each
+    # run. So the global stream is seeded for the call and given back as it was.
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            # rliable passes arch a RandomState, which arch deprecates; the CIs are the same.
+            warnings.filterwarnings("ignore", message="random_state is deprecated")
+            _, ci = rly.get_interval_estimates(
+                {"m": data},
+                metric,
+                reps=reps,
+                confidence_interval_size=confidence,
+                random_state=np.random.RandomState(seed),
+            )
+    finally:
+        np.random.set_state(saved)
     return np.asarray(ci["m"])
 
 

@@ -14,6 +14,7 @@ import pytest
 
 from confounded_envs.benchmark import ResultWriter
 from confounded_envs.benchmark.cli import main
+from confounded_envs.benchmark.stats import _aggregates, rliable_interval
 from confounded_envs.benchmark.summarize import (
     SummaryOptions,
     load_evals,
@@ -76,6 +77,26 @@ def test_means_and_normalised_aggregates(tree):
     base = _agg(s, "norm_best", "none")
     assert (base["iqm"], base["iqm_lo"], base["iqm_hi"]) == pytest.approx((1.0, 1.0, 1.0))
     assert _agg(s, "norm_best", "full")["mean"] == pytest.approx(5.0)
+
+
+def test_the_aggregate_intervals_are_the_bootstrap_quantiles_worked_out():
+    # The tree's causal scores: resampled within each env, Walker's 0.5 x4 stays; Hopper's
+    # mean is that of 4 draws S/4 from {1, 2, 3, 4}. P(S <= 5) = 5/256 < 2.5% <
+    # P(S <= 6) = 15/256, so the mean's bounds are (6/4 + 0.5)/2 = 1.0 and, by symmetry,
+    # (14/4 + 0.5)/2 = 2.0. The IQM keeps 0.5, 0.5 and Hopper's two smallest draws
+    # h1 + h2: P(h1 + h2 = 2) = 0.26 and P(h1 + h2 >= 7) = 5/256 < 2.5% < P(>= 6) =
+    # 20/256, so (1 + 2)/4 and (1 + 6)/4. The median's bounds are the mean's.
+    per_env = [np.array([1.0, 2.0, 3.0, 4.0]), np.full(4, 0.5)]
+    ci = rliable_interval(per_env, _aggregates, 2000, 0.95, seed=0)
+    np.testing.assert_allclose(ci, [[1.0, 1.0, 0.75], [2.0, 2.0, 1.75]])
+    # Seeded (rliable resamples such lists from numpy's global stream, whatever its
+    # random_state): the same interval twice, and the caller's global stream untouched.
+    state = np.random.get_state()
+    first = rliable_interval(per_env, _aggregates, 300, 0.95, seed=1)
+    np.testing.assert_array_equal(first, rliable_interval(per_env, _aggregates, 300, 0.95, seed=1))
+    after = np.random.random()
+    np.random.set_state(state)
+    assert after == np.random.random()
 
 
 def test_iqm_of_four_seeds_is_the_mean_of_the_middle_two(tmp_path):
