@@ -221,3 +221,48 @@ def test_cli_report_prints_the_table(capsys):
     assert main(["--report", "--n-cmdps", "2", "--expertise", "0"]) == 0
     out = capsys.readouterr().out
     assert "2 random CMDPs per column" in out and "| expertise" in out
+
+
+def _one_state(reward, beta, b):
+    """One state, two actions, two equally likely confounders; ``beta[u]`` the
+    behaviour's action distribution under u, ``reward[x][u]``."""
+    return FiniteCMDP(
+        p_u=np.array([[0.5, 0.5]]),
+        beta=np.array([beta], dtype=float),
+        tau=np.ones((1, 2, 2, 1)),
+        reward=np.array([reward], dtype=float),
+        b=b,
+    )
+
+
+def test_a_confounded_one_state_cmdp_solved_by_hand():
+    # The behaviour takes x = u, which pays 1 (x != u pays 0): the data show reward 1 for
+    # both actions, but a policy blind to u gets 1/2 whatever it does.
+    g = 0.9
+    cmdp = _one_state(reward=[[1, 0], [0, 1]], beta=[[1, 0], [0, 1]], b=2.0)
+    model = observational_model(cmdp)
+    np.testing.assert_allclose(model.p_x, [[0.5, 0.5]])
+    np.testing.assert_allclose(model.r_tilde, [[1.0, 1.0]])
+    np.testing.assert_allclose(true_optimal_value(cmdp, g), [0.5 / (1 - g)])
+    np.testing.assert_allclose(naive_offline_value(model, g), [1.0 / (1 - g)])  # biased up
+    # Theorem 1 per action: 0.5 (1 + g V) + 0.5 (b + g V) = 1.5 + g V.
+    v, info = causal_bound(model, cmdp.b, g, "max")
+    assert info.converged
+    np.testing.assert_allclose(v, [1.5 / (1 - g)], rtol=1e-9)
+
+
+def test_an_unseen_action_makes_the_behaviour_form_unsound_by_hand():
+    # The behaviour never takes x = 1, which pays 0.8 always; x = 0 pays 0.2 or 0.6.
+    g = 0.9
+    cmdp = _one_state(reward=[[0.2, 0.6], [0.8, 0.8]], beta=[[1, 0], [1, 0]], b=1.0)
+    model = observational_model(cmdp)
+    np.testing.assert_array_equal(model.seen, [[True, False]])
+    np.testing.assert_allclose(true_optimal_value(cmdp, g), [0.8 / (1 - g)])
+    np.testing.assert_allclose(naive_offline_value(model, g), [0.4 / (1 - g)])  # seen x only
+    # The max form backs the unseen action up as b + g V: V = 1 / (1 - g), sound.
+    np.testing.assert_allclose(causal_bound(model, cmdp.b, g, "max")[0], [1 / (1 - g)], rtol=1e-9)
+    # The behaviour form weights actions by P(x|s), so the unseen one never counts:
+    # V = 0.4 + g V, below V* = 8.
+    v_beh = causal_bound(model, cmdp.b, g, "behaviour")[0]
+    np.testing.assert_allclose(v_beh, [0.4 / (1 - g)], rtol=1e-9)
+    assert v_beh[0] < true_optimal_value(cmdp, g)[0]
