@@ -54,5 +54,5 @@ def test_diskfull_replaced_via_moved_to_atomic():
         from potentials.diskfull import replaced_via as old
     assert old is replaced_via
     assert "replaced_via" not in diskfull.__all__  # diskfull holds the disk-full handling
-    with pytest.raises(AttributeError):
+    with pytest.raises(AttributeError, match="no_such_name"):
         diskfull.no_such_name  # noqa: B018

@@ -12,6 +12,7 @@ from confounded_envs.benchmark.cli import main
 from confounded_envs.benchmark.config import RunConfig, SACConfig
 from confounded_envs.benchmark.engines import make_units, run_job, run_unit
 from confounded_envs.benchmark.engines.batched.sac import BatchedSAC
+from confounded_envs.checkpoints import load_checkpoint
 from confounded_envs.errors import UserError
 from confounded_envs.testing import assert_same_run, run_record
 
@@ -153,7 +154,9 @@ def test_control_arms_share_the_masked_process_and_train_batched(tmp_path):
     applied = {c.method: json.loads((_run_dir(c) / "config.json").read_text()) for c in cfgs}
     causal = package_registry().checkpoints[(ENV, "causal")]
     constant = applied["constant"]["applied"]
-    assert constant["constant"] == pytest.approx(268.18, abs=0.01) and constant["beta"] == 0.1
+    # c is the packaged causal checkpoint's phi_mean, as its metadata records it.
+    phi_mean = load_checkpoint(causal.path).metadata.phi_mean
+    assert constant["constant"] == phi_mean and constant["beta"] == 0.1
     assert constant["gamma_pbrs"] == 1.0 and constant["potential_sha256"] == causal.sha256
     invariant = applied["causal-invariant"]["applied"]
     assert invariant["gamma_pbrs"] == 0.99 and invariant["potential_sha256"] == causal.sha256

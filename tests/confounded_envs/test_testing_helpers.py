@@ -15,5 +15,5 @@ def test_assert_same_run_names_the_entry_that_differs():
         assert_same_run(a, {**a, "actor.w": torch.tensor([0.0, 0.0, 1e-7])})
     with pytest.raises(AssertionError, match="state differs"):
         assert_same_run(a, {**a, "state": {"timesteps": 11}})
-    with pytest.raises(AssertionError):
+    with pytest.raises(AssertionError, match="eval.csv"):
         assert_same_run(a, {k: v for k, v in a.items() if k != "eval.csv"})

@@ -95,8 +95,11 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
         gym.make(ID, shaping=method, checkpoint_dir=out),
         gym.make(ID, shaping=method, registry=reg),
     ):
-        _, info = env.reset(seed=0)
+        obs, info = env.reset(seed=0)
         assert np.isfinite(info["potential"])
+        # The env's potential is the fitted network on the agent's (masked) observation.
+        net = MLPPotential(load_checkpoint(out / ID / f"{method}.safetensors"))
+        assert info["potential"] == pytest.approx(float(net(obs[None])[0]), rel=1e-6, abs=1e-9)
         _, r, *_, info = env.step(env.action_space.sample())
         assert np.isfinite(info["shaping_reward"])
         np.testing.assert_allclose(r, info["original_reward"] + info["shaping_reward"])
@@ -135,8 +138,9 @@ def test_flags_carry_the_method_defaults_and_help():
     assert (cfg.policy_lr, cfg.model_lr, cfg.value_lr, cfg.tau) == (1e-4, 1e-5, 1e-4, 0.005)
     _, cfg = parse_args(["--env", ID, "--method", "cql", "--dataset", "x", "--cql-alpha", "10"])
     assert cfg.cql_alpha == 10.0 and cfg.batch_size == 1028
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as e:
         parse_args(["--env", ID, "--method", "nope", "--dataset", "x"])
+    assert e.value.code == 2
 
 
 def test_missing_dataset_is_a_clear_error(minari_tmp, tmp_path, capsys):

@@ -39,7 +39,11 @@ def test_cli_updates_the_registry_entry(tmp_path, capsys):
     assert entry["metadata_sha256"] == sha256_file(weights.with_suffix(".json"))
     found = find_checkpoint(ID, "causal", registry=reg)
     assert found is not None
-    assert load_checkpoint(found.path, metadata_sha256=found.metadata_sha256).metadata.phi_mean
+    obs = np.load(ROOT / "tests" / "data" / "hopper_sample.npz")["obs"]
+    masked = Mask.create([2], obs_dim=11).split(obs)[0]
+    expected = float(MLPPotential(load_checkpoint(weights))(masked).astype(np.float64).mean())
+    loaded = load_checkpoint(found.path, metadata_sha256=found.metadata_sha256)
+    assert loaded.metadata.phi_mean == pytest.approx(expected, rel=1e-12)
 
 
 def test_cli_on_a_missing_checkpoint_is_one_line(tmp_path, capsys):
