@@ -130,6 +130,15 @@ def test_probability_of_improvement_matches_rliable():
     assert no_ci[0] == pytest.approx(6.5 / 9) and math.isnan(no_ci[1])
 
 
+def test_probability_of_improvement_ci_is_its_bootstrap_worked_out():
+    # a = (0, 10) against b = (5, 5): a resample of a is (0, 0), a mixed pair or (10, 10)
+    # with chances 1/4, 1/2, 1/4, giving P(a > b) = 0, 1/2, 1: the 95% interval spans
+    # [0, 1] and the middle 40% (the 30% and 70% quantiles) is 1/2.
+    a, b = [0.0, 10.0], [5.0, 5.0]
+    assert prob_improvement(a, b, reps=2000)[1:] == (0.0, 1.0)
+    assert prob_improvement(a, b, reps=2000, confidence=0.4)[1:] == (0.5, 0.5)
+
+
 def test_probability_of_improvement_ci_needs_rliable(monkeypatch):
     monkeypatch.setitem(sys.modules, "rliable", None)
     with pytest.raises(ImportError, match="--no-ci"):
