@@ -345,6 +345,29 @@ def test_sb3_sac_learns_on_shaped_env(tiny_checkpoint_dir):
     assert model.num_timesteps == 96
 
 
+def test_sb3_replay_buffer_holds_the_shaped_reward():
+    # SB3's warm-up actions come from its seed, so the shaped and the plain env visit the
+    # same states; the buffers' rewards then differ by beta (phi(s') - phi(s)) alone,
+    # phi(s') = 0 at a fall, phi = 10 x torso height of the stored observations.
+    from stable_baselines3 import SAC
+
+    buffers = []
+    for env in (gym.make(ID, shaping=phi_height, beta=0.5), gym.make(ID)):
+        model = SAC("MlpPolicy", env, learning_starts=40, batch_size=32, seed=0, device="cpu")
+        model.learn(40)
+        buffers.append(model.replay_buffer)
+    shaped, plain = buffers
+    n = 40
+    np.testing.assert_array_equal(shaped.observations[:n], plain.observations[:n])
+    obs, nxt = shaped.observations[:n, 0], shaped.next_observations[:n, 0]
+    fell = shaped.dones[:n, 0].astype(bool) & ~shaped.timeouts[:n, 0].astype(bool)
+    assert fell.any()
+    phi_next = np.where(fell, 0.0, 10 * nxt[:, 0])
+    np.testing.assert_allclose(
+        shaped.rewards[:n, 0] - plain.rewards[:n, 0], 0.5 * (phi_next - 10 * obs[:, 0]), atol=1e-5
+    )
+
+
 def test_wrapper_direct_use():
     env = PotentialShapedReward(gym.make("Hopper-v5"), phi_height, beta=1.0)
     _, info = env.reset(seed=0)
