@@ -204,7 +204,12 @@ def test_fresh_and_precomputed_alternatives_both_train(tmp_path):
         _arrays(), CausalConfig(fresh_alternatives=True, **cfg), tmp_path / "b", progress=False
     )
     for out in (a, b):
-        assert np.isfinite(out.history["phase2_value"][-1]["value_loss"])
+        phase2 = out.history["phase2_value"]
+        assert np.isfinite(phase2[-1]["value_loss"])
+        # The nets start near 0 and the upper-bound targets lie far above (the ceiling is
+        # b / (1 - gamma)): training moves the mean value up. (The TD loss itself need not
+        # fall: its targets move with the nets.)
+        assert phase2[-1]["mean_value"] > phase2[0]["mean_value"]
         assert out.network["reduce"] == "min" and len(out.network["clip"]) == 2
     # p's record for the checkpoint: the same draws (one chunk) give the same record
     assert a.records["propensity"] == b.records["propensity"]
