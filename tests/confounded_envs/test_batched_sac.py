@@ -162,7 +162,20 @@ def test_residual_blocks_are_part_of_the_nets():
     n_plain = sum(p[0].numel() for p in plain.actor.parameters())
     n_res = sum(p[0].numel() for p in res.actor.parameters())
     assert n_res - n_plain == 2 * 2 * (16 * 16 + 16)  # two blocks of two 16x16 layers
-    res.update(_batch(1))  # trains
+    before = {k: v.clone() for k, v in res.critic.state_dict().items()}
+    losses = res.update(_batch(1))
+    assert torch.isfinite(losses["critic_loss"]).all()
+    moved = {k for k, v in res.critic.state_dict().items() if not torch.equal(v, before[k])}
+    assert {k for k in before if "blocks" in k} <= moved  # the blocks get gradient steps
+    # With the blocks' second layers zeroed, each block adds 0: h <- h + 0, and the net is
+    # relu(input layer) then the output layer, i.e. a plain net of one hidden layer.
+    for block in res.actor.net.blocks_b:
+        torch.nn.init.zeros_(block.weight)
+        torch.nn.init.zeros_(block.bias)
+    obs = torch.randn(1, 7, OBS)
+    mlp = res.actor.net
+    h = torch.relu(mlp.input(obs))
+    torch.testing.assert_close(res.actor.net(obs), mlp.output(torch.relu(h)))
 
 
 def test_bf16_falls_back_without_native_support(capsys):
@@ -178,6 +191,11 @@ def test_bf16_keeps_fp32_master_weights_and_losses():
     assert all(p.dtype == torch.float32 for p in sac.critic.parameters())
     assert losses["critic_loss"].dtype == torch.float32
     assert torch.isfinite(losses["critic_loss"]).all()
+    # The matmuls did run in bf16: the same seeds and batch in fp32 give a loss close to
+    # it, but not the same.
+    fp32 = BatchedSAC(OBS, ACT, [0, 1], HYPER).update(_batch(2))["critic_loss"]
+    torch.testing.assert_close(losses["critic_loss"], fp32, rtol=5e-2, atol=1e-3)
+    assert not torch.equal(losses["critic_loss"], fp32)
 
 
 # -- the buffer ------------------------------------------------------------------------
