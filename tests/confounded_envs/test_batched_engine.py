@@ -106,8 +106,21 @@ def test_extending_a_run_whose_buffer_is_gone_says_so(tmp_path):
 def test_extending_a_kept_buffer_continues(tmp_path):
     cfg = _cfg(tmp_path, keep_buffers=True)
     run_job(cfg)
+    first = (_run_dir(cfg) / "eval.csv").read_text()
     res = run_job(replace(cfg, total_steps=200))
     assert res.status == "finished" and res.resumed_from == 150 and res.timesteps == 200
+    # The extension appends; and a run of 200 from the start (150 being one of its
+    # snapshot steps too) is the same run, bit for bit.
+    extended = (_run_dir(cfg) / "eval.csv").read_text()
+    assert extended.startswith(first) and [r.split(",")[0] for r in extended.split()[1:]] == [
+        "50",
+        "100",
+        "150",
+        "200",
+    ]
+    straight = _cfg(tmp_path, name="straight", keep_buffers=True, total_steps=200)
+    run_job(straight)
+    assert_same_run(_files(straight), _files(cfg))
 
 
 def test_changing_snapshot_every_on_resume_is_refused(tmp_path):
