@@ -192,6 +192,11 @@ def test_sb3_runs_still_load(tmp_path):
     assert policy.engine == "sb3" and policy.timesteps == 60 and policy.obs_dim == 10
     env = make_eval_env(ENV, max_episode_steps=STEPS)
     assert env.action_space.contains(policy(env.reset(seed=0)[0]))
+    # SB3's final model is the one its last evaluation ran: replaying it gives eval.csv's.
+    rows = list(csv.reader((tmp_path / ENV / "none" / "seed1" / "eval.csv").open()))
+    last = dict(zip(rows[0], rows[-1], strict=True))
+    returns = evaluate_policy(policy, env, seeds=eval_seeds(1, eval_index_of(60, 60), 1))
+    np.testing.assert_allclose(returns, [float(last["return_0"])], rtol=1e-6)
 
 
 def test_residual_nets_load_too(tmp_path):
