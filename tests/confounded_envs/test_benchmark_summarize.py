@@ -198,9 +198,13 @@ def test_reference_scores_from_a_real_local_minari_dataset(request):
         pytest.skip("no tiny_dataset fixture in this checkout")
     import minari
 
-    meta = minari.load_dataset(dataset_id).storage.metadata
+    dataset = minari.load_dataset(dataset_id)
+    meta = dataset.storage.metadata
     expected = (meta["ref_min_score"], meta["ref_max_score"])
     assert ref_scores_from_minari(dataset_id) == {"Hopper-v5": pytest.approx(expected)}
+    # One level here, so the best level's mean return is this dataset's, episode by episode.
+    returns = [float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()]
+    assert meta["ref_max_score"] == pytest.approx(np.mean(returns), rel=1e-9)
 
 
 def test_confidence_intervals_need_rliable(tree, monkeypatch):
