@@ -341,8 +341,10 @@ COMMANDS_NOTE = (
     "As each checkpoint's metadata recorded them when it was fitted. The package's "
     "potentials then lived in `confounded_envs/checkpoints/`; they are now in "
     "`confounded_envs/pretrained/`, where `scripts/pretrain_potentials.py` writes by "
-    "default: to refit one into the package, use that script, or give `--out "
-    "confounded_envs/pretrained`."
+    "default: to refit one into the package, use that script with `--register` (a file "
+    "written there by hand no longer matches the sha256 in `registry.yaml`, and loading "
+    "it fails until `python scripts/pretrain_potentials.py --register` records the new "
+    "hashes)."
 )
 
 PREAMBLE = """# Packaged potentials

@@ -151,10 +151,11 @@ def main() -> None:
         help="the causal fits' rule for p",
     )
     args = p.parse_args()
-    if not args.env:  # without it the loop below would do nothing and exit 0
+    if not args.env and not args.register:  # else it would fit nothing and exit 0
         p.error(
             "name the confounded IDs to fit with --env (repeat it), e.g. --env "
-            "ConfoundedHopper-v5-mask2"
+            "ConfoundedHalfCheetah-v5-mask1, or give --register alone to re-register the "
+            "checkpoints already there"
         )
     args.out = args.out.expanduser().resolve()
     if args.register and args.out != OUT:

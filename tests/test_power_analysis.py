@@ -50,9 +50,10 @@ def test_the_sequential_design_adds_up():
     np.testing.assert_allclose(r["levels"], nominal_level(r["boundaries"]))
     assert sum(r["stop_share"]) == pytest.approx(1.0)
     assert r["expected_seeds"] == pytest.approx(10 * r["stop_share"][0] + 20 * r["stop_share"][1])
-    # Spending: the sequential design has a little less power than one look at 20 seeds
-    # at the full level, and more than one look at 10.
-    assert r["single"][10] < r["power"] < r["single"][20]
+    # O'Brien-Fleming spends almost nothing at the first look: the design's power is
+    # within a point of one look at 20 seeds (0.760 against 0.762 here), far above one
+    # look at 10.
+    assert abs(r["power"] - r["single"][20]) < 0.01 and r["power"] > r["single"][10] + 0.2
 
 
 def test_power_grows_with_the_effect_and_futility_stops_the_wrong_way():

@@ -174,10 +174,11 @@ def rliable_interval(data: Any, metric: Any, reps: int, confidence: float, seed:
         from rliable import library as rly
     except ImportError as e:
         raise ImportError(RLIABLE_MISSING) from e
-    # NOTE: for a tuple of arrays (per-env lists, two arms) rliable 1.2 resamples in
-    # StratifiedIndependentBootstrap._get_indices with np.random.choice, numpy's global
-    # stream, whatever random_state says: unseeded, the same table gave other CIs on each
-    # run. So the global stream is seeded for the call and given back as it was.
+    # NOTE: rliable 1.2's bootstraps (StratifiedBootstrap and, for the per-env lists and
+    # two-arm tuples this package passes, StratifiedIndependentBootstrap) resample with
+    # np.random.choice, numpy's global stream, whatever random_state says: unseeded, the
+    # same table gave other CIs on each run. So the global stream is seeded for the call
+    # and given back as it was; random_state stays for a rliable that honours it.
     saved = np.random.get_state()
     np.random.seed(seed)
     try:

@@ -89,11 +89,16 @@ def test_the_aggregate_intervals_are_the_bootstrap_quantiles_worked_out():
     per_env = [np.array([1.0, 2.0, 3.0, 4.0]), np.full(4, 0.5)]
     ci = rliable_interval(per_env, _aggregates, 2000, 0.95, seed=0)
     np.testing.assert_allclose(ci, [[1.0, 1.0, 0.75], [2.0, 2.0, 1.75]])
-    # Seeded (rliable resamples such lists from numpy's global stream, whatever its
-    # random_state): the same interval twice, and the caller's global stream untouched.
+    # Seeded (rliable resamples from numpy's global stream, whatever its random_state):
+    # on continuous scores, the same interval whatever that stream was before, and the
+    # caller's stream left where it was.
+    rng = np.random.default_rng(0)
+    scores = [rng.normal(size=6), rng.normal(size=6)]
+    np.random.seed(1)
+    first = rliable_interval(scores, _aggregates, 300, 0.95, seed=1)
+    np.random.seed(2)
     state = np.random.get_state()
-    first = rliable_interval(per_env, _aggregates, 300, 0.95, seed=1)
-    np.testing.assert_array_equal(first, rliable_interval(per_env, _aggregates, 300, 0.95, seed=1))
+    np.testing.assert_array_equal(first, rliable_interval(scores, _aggregates, 300, 0.95, seed=1))
     after = np.random.random()
     np.random.set_state(state)
     assert after == np.random.random()

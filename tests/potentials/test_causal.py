@@ -91,8 +91,12 @@ def test_target_formula_on_known_numbers():
     # row 1 (terminal): 0.5*1 + 0.5*3 = 2.0 (V_not never below V(s'): irrelevant here)
     torch.testing.assert_close(got, torch.tensor([4.25, 2.0]))
     clipped = _target(_ConstV(), p, s_alt, s_next, y, done, b=3.0, vmin=-1, vmax=3, cfg=cfg)
-    # V clamped: alternatives (1, 3); row 0: 0.5 + 0.75*(3 + 0.5*3) = 3.875, clipped to 3
+    # The target clipped: row 0 is 0.5 + 0.75*(3 + 0.5*3) = 3.875 (4.25 unclamped), to 3
     torch.testing.assert_close(clipped, torch.tensor([3.0, 2.0]))
+    ceiling = _target(_ConstV(), p, s_alt, s_next, y, done, b=1.0, vmin=-1, vmax=3, cfg=cfg)
+    # V clamped, the target not: the best alternative 4 counts as 3, so row 0 is
+    # 0.25*(1 + 0.5*2) + 0.75*(1 + 0.5*3) = 2.375 (2.75 unclamped); row 1: 0.5 + 0.5 = 1
+    torch.testing.assert_close(ceiling, torch.tensor([2.375, 1.0]))
     floor = _target(_ConstV(), p, s_alt, s_next, y, done, b=3.0, vmin=2.5, vmax=10, cfg=cfg)
     # V(s') = 2 raised to 2.5: row 0: 0.25*(1 + 0.5*2.5) + 0.75*(3 + 0.5*4) = 4.3125;
     # row 1 (terminal): 2.0, raised to the floor 2.5
