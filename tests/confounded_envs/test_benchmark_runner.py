@@ -102,12 +102,17 @@ def test_runner_trains_and_evaluates_each_method(tmp_path, checkpoint_dir, metho
         assert np.allclose(train["return"], train["shaped_return"])
 
 
-def _buffer_rewards(run_dir) -> tuple[np.ndarray, np.ndarray]:
-    """A kept batched-engine buffer's rewards and terminations, in the order added."""
+def _buffer(run_dir) -> dict[str, np.ndarray]:
+    """A kept batched-engine buffer's fields, in the order added."""
     chunks = sorted((run_dir / "buffer").glob("*.npz"), key=lambda f: int(f.stem.split("-")[0]))
     data = [np.load(f) for f in chunks]
-    return (np.concatenate([d["reward"] for d in data]),
-            np.concatenate([d["terminated"] for d in data]))  # fmt: skip
+    return {k: np.concatenate([d[k] for d in data]) for k in data[0].files}
+
+
+def _buffer_rewards(run_dir) -> tuple[np.ndarray, np.ndarray]:
+    """A kept batched-engine buffer's rewards and terminations, in the order added."""
+    buf = _buffer(run_dir)
+    return buf["reward"], buf["terminated"]
 
 
 @pytest.mark.parametrize("method", ["constant", "causal"])
@@ -134,7 +139,16 @@ def test_batched_engine_learns_from_the_shaped_reward(tmp_path, checkpoint_dir, 
         np.testing.assert_allclose(gap[falls], -0.15, atol=1e-5)
         np.testing.assert_allclose(gap[~falls], 0.0, atol=1e-5)
     else:
-        assert np.abs(gap[~falls]).max() > 1e-3  # a state-dependent potential moves it
+        # beta (phi(s') - phi(s)) with the fixture's network on the stored observations.
+        from confounded_envs.checkpoints import load_checkpoint
+        from confounded_envs.potential import MLPPotential
+
+        buf = _buffer(runs / ENV / method / "seed0")
+        phi = MLPPotential(load_checkpoint(checkpoint_dir / ENV / "causal.safetensors"))
+        phi_next = np.where(falls, 0.0, phi(buf["next_obs"][:warm]))
+        want = 0.1 * (phi_next - phi(buf["obs"][:warm]))
+        assert np.abs(want).max() > 1e-3  # a state-dependent potential moves it
+        np.testing.assert_allclose(gap, want, rtol=1e-4, atol=1e-4)
 
 
 def test_critic_and_actor_learning_rates(tmp_path):
