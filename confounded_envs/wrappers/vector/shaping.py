@@ -37,8 +37,9 @@ class VectorPotentialShapedReward(VectorWrapper, gym.utils.RecordConstructorArgs
     again on the step that only resets the sub-env.
 
     ``original_reward``, ``shaping_reward``, ``potential`` and ``original_return`` are
-    arrays over every sub-env on every step (their ``_key`` masks all true), as
-    Gymnasium's vector ``RecordEpisodeStatistics`` reports at the top level. A
+    arrays over every sub-env on every step (their ``_key`` masks all true), at the top
+    level also under ``SAME_STEP``, where Gymnasium's vector ``RecordEpisodeStatistics``
+    puts its ``"episode"`` too. A
     ``SyncVectorEnv`` over single-env wrappers gives the same values but masks a
     ``NEXT_STEP`` reset row out (here its reward and shaping are 0) and moves a
     ``SAME_STEP`` finished row's step info into ``info["final_info"]`` (here it stays
