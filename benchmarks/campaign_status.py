@@ -39,23 +39,33 @@ def _read(path: Path) -> dict | None:
         return None
 
 
+def snapshot_file(run: Path) -> Path | None:
+    """The readable state file a resume of ``run`` starts from (``snapshot.old``'s while
+    a swap was cut short), or None."""
+    for name in ("snapshot", "snapshot.old"):
+        if _read(run / name / "state.json") is not None:
+            return run / name / "state.json"
+    return None
+
+
 def run_step(run: Path) -> tuple[int, bool]:
     """(steps a resume starts from, finished?) of one run folder: its ``done.json``, else
     its snapshot (``snapshot.old`` while a swap was cut short, as the runner reads it)."""
     done = _read(run / "done.json")
     if done is not None:
         return int(done["timesteps"]), True
-    for name in ("snapshot", "snapshot.old"):
-        snap = _read(run / name / "state.json")
-        if snap is not None:
-            return int(snap["timesteps"]), False
-    return 0, False
+    path = snapshot_file(run)
+    return (int((_read(path) or {})["timesteps"]), False) if path is not None else (0, False)
 
 
 def run_budget(run: Path, default: int) -> int:
     """The run's own step budget (``total_steps`` in its config.json), else ``default``."""
     cfg = _read(run / "config.json") or {}
     return int(cfg.get("total_steps") or default)
+
+
+def _mtime(path: Path) -> float:
+    return path.stat().st_mtime
 
 
 def _when(path: Path) -> str:
@@ -75,7 +85,11 @@ def tree_lines(root: Path, budget: int, every: bool) -> list[str]:
         n_done = sum(d for _, _, d, _ in runs)
         steps = [s for _, s, d, _ in runs if not d]
         left += sum(run_budget(r, budget) - s for _, s, d, r in runs if not d)
-        span = f", the others at {min(steps):,}-{max(steps):,}" if steps else ""
+        # When the newest snapshot was written: a session stopping just after one loses
+        # least (the runs resume from their snapshots).
+        snaps = [f for _, _, d, r in runs if not d and (f := snapshot_file(r)) is not None]
+        newest = f" (newest snapshot {_when(max(snaps, key=_mtime))})" if snaps else ""
+        span = f", the others at {min(steps):,}-{max(steps):,}{newest}" if steps else ""
         lines.append(f"  {env} {arm}: {n_done}/{len(runs)} finished{span}")
         if every:
             for seed, step, done, run in sorted(runs):

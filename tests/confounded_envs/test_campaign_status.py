@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 ROOT = Path(__file__).parents[2]
@@ -34,10 +35,23 @@ def test_runs_and_plan_stages_are_counted_from_the_files(tmp_path):
         f"env: {env}\nbudget_steps: 300\n"
         "design:\n  stages:\n    - {none: 2, full: 1}\n    - {none: 3}\n"
     )
+    # 2026-12-18 17:05 UTC, and the full run's an hour later.
+    for run, t in ((tmp_path / env / "none" / "seed1", 1797613500),
+                   (tmp_path / "Hopper-v5" / "full" / "seed0", 1797617100)):  # fmt: skip
+        os.utime(run / "snapshot" / "state.json", (t, t))
     lines = status.tree_lines(tmp_path, 300, every=True)
-    assert f"  {env} none: 1/2 finished, the others at 100-100" in lines
-    assert "  Hopper-v5 full: 0/1 finished, the others at 200-200" in lines
-    assert f"  {env} recurrent: 0/1 finished, the others at 50-50" in lines
+    assert (
+        f"  {env} none: 1/2 finished, the others at 100-100 (newest snapshot 12-18 17:05 UTC)"
+        in lines
+    )
+    assert (
+        "  Hopper-v5 full: 0/1 finished, the others at 200-200 (newest snapshot 12-18 18:05 UTC)"
+        in lines
+    )
+    assert any(
+        line.startswith(f"  {env} recurrent: 0/1 finished, the others at 50-50 (newest")
+        for line in lines
+    )
     assert "  seed-steps left in the runs started: 330" in lines  # 200 + 100 + 30
     stage1, stage2 = status.plan_lines(tmp_path, plan)
     assert "1/3 runs finished, 300 seed-steps left" in stage1
