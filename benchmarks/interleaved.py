@@ -14,8 +14,9 @@ from __future__ import annotations
 import random
 import time
 from collections.abc import Callable
+from pathlib import Path
 
-__all__ = ["interleaved_ms", "median", "ratio_table"]
+__all__ = ["interleaved_ms", "median", "ratio_table", "emit"]
 
 
 def interleaved_ms(
@@ -50,3 +51,11 @@ def ratio_table(ms: dict[str, list[float]], base: str, what: str) -> str:
             f"| {name} | {median(v):.1f} | {rounds} | {median(ms[base]) / median(v):.2f}x |"
         )
     return "\n".join(lines)
+
+
+def emit(lines: list[str], out: Path | None) -> None:
+    """Print a report's lines, and write them to ``out`` (markdown) when given."""
+    text = "\n".join(lines)
+    print(text)
+    if out:
+        out.write_text(text + "\n")

@@ -20,10 +20,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from interleaved import interleaved_ms, ratio_table  # benchmarks/ is the script's dir
+from interleaved import emit, interleaved_ms, ratio_table  # benchmarks/ is the script's dir
 
 from confounded_envs.provenance import machine
-from potentials.causal import CausalConfig
+from potentials.causal import CausalConfig, phase1_losses, phase1_step
 from potentials.nets import TanhGaussian
 
 STATE, ACTION, ROWS = 10, 3, 20_000
@@ -36,27 +36,27 @@ VARIANTS = {
 }
 
 
-def _data(cfg: CausalConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def _data(cfg: CausalConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     g = torch.Generator().manual_seed(0)
     s = torch.randn(ROWS, STATE, generator=g)
     x = torch.rand(ROWS, ACTION, generator=g) * 1.8 - 0.9
     delta = 0.1 * torch.randn(ROWS, STATE, generator=g)
     idx = torch.randint(0, ROWS, (cfg.batch_size,), generator=g)  # one minibatch, reused
-    return s[idx], x[idx], delta[idx], torch.cat([s[idx], x[idx]], -1)
+    return s[idx], x[idx], delta[idx]
 
 
 def make_step(cfg: CausalConfig, adam: dict, one_backward: bool) -> tuple[Callable, list]:
-    """A phase 1 step as ``potentials.causal._phase1`` takes it, or a variant; the nets."""
+    """A phase 1 step as ``potentials.causal._phase1`` takes it (its own losses and step
+    functions), or a variant; the nets."""
     torch.manual_seed(0)  # every variant starts from the same weights
     policy = TanhGaussian(STATE, ACTION, cfg.hidden, cfg.model_layers, squash=True)
     model = TanhGaussian(STATE + ACTION, STATE, cfg.hidden, cfg.model_layers, squash=False)
     opt_p = torch.optim.Adam(policy.parameters(), lr=cfg.policy_lr, **adam)
     opt_m = torch.optim.Adam(model.parameters(), lr=cfg.model_lr, **adam)
-    s, x, delta, sx = _data(cfg)
+    s, x, delta = _data(cfg)
 
     def step() -> None:
-        lp = -policy.log_prob(s, x).mean()
-        lm = -model.log_prob(sx, delta).mean()
+        lp, lm = phase1_losses(policy, model, s, x, delta)
         if one_backward:
             opt_p.zero_grad()
             opt_m.zero_grad()
@@ -64,12 +64,7 @@ def make_step(cfg: CausalConfig, adam: dict, one_backward: bool) -> tuple[Callab
             opt_p.step()
             opt_m.step()
         else:
-            opt_p.zero_grad()
-            lp.backward()
-            opt_p.step()
-            opt_m.zero_grad()
-            lm.backward()
-            opt_m.step()
+            phase1_step(opt_p, opt_m, lp, lm)  # the fit's own
         lp.item(), lm.item()  # the fit logs both every step
 
     return step, [policy, model]
@@ -102,7 +97,7 @@ def main() -> None:
         for _ in range(10):
             step()
     same = {name: _same_weights(fresh[FIT][1], nets) for name, (_, nets) in fresh.items()}
-    text = "\n".join([
+    emit([
         f"`python benchmarks/phase1_step_layout.py --rounds {args.rounds} --steps "
         f"{args.steps}` on {machine()}, torch {torch.__version__}, one thread, CPU time; "
         f"batch {cfg.batch_size}, policy and model {cfg.model_layers}x{cfg.hidden}.",
@@ -111,10 +106,7 @@ def main() -> None:
         "",
         "Weights after 10 steps, against the fit's: "
         + "; ".join(f"{name}: {v}" for name, v in same.items() if name != FIT) + ".",
-    ])  # fmt: skip
-    print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
+    ], args.out)  # fmt: skip
 
 
 if __name__ == "__main__":

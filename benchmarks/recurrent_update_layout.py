@@ -20,7 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import torch
-from interleaved import interleaved_ms, ratio_table  # benchmarks/ is the script's dir
+from interleaved import emit, interleaved_ms, ratio_table  # benchmarks/ is the script's dir
 
 from confounded_envs.benchmark.engines.batched.sac import SACHyper
 from confounded_envs.benchmark.engines.recurrent import sac as recurrent_sac
@@ -97,16 +97,13 @@ def main() -> None:
         args.rounds,
         args.updates,
     )
-    text = "\n".join([
+    emit([
         f"`python benchmarks/recurrent_update_layout.py --rounds {args.rounds} --updates "
         f"{args.updates}` on {machine()}, torch {torch.__version__}, one thread, CPU time; "
         "the same losses checked first.",
         "",
         ratio_table(ms, STACKED, f"ms per update ({len(SEEDS)} seeds)"),
-    ])  # fmt: skip
-    print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
+    ], args.out)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -53,6 +53,8 @@ __all__ = [
     "propensity",
     "plateaued",
     "bound_in_reward_units",
+    "phase1_losses",
+    "phase1_step",
 ]
 
 
@@ -185,6 +187,22 @@ def _models(d: int, a: int, cfg: CausalConfig) -> tuple[TanhGaussian, TanhGaussi
     return policy, model
 
 
+def phase1_losses(policy, model, s, x, delta) -> tuple[torch.Tensor, torch.Tensor]:
+    """Phase 1's two negative log-likelihoods on a minibatch: the behaviour policy's
+    ``P(x|s)`` and the state-difference model's ``P(s' - s | s, x)``."""
+    return -policy.log_prob(s, x).mean(), -model.log_prob(torch.cat([s, x], -1), delta).mean()
+
+
+def phase1_step(opt_p, opt_m, lp: torch.Tensor, lm: torch.Tensor) -> None:
+    """One gradient step of each phase 1 net on its own loss (the nets share nothing)."""
+    opt_p.zero_grad()
+    lp.backward()
+    opt_p.step()
+    opt_m.zero_grad()
+    lm.backward()
+    opt_m.step()
+
+
 def _phase1(t, policy, model, cfg: CausalConfig, trainer: Trainer) -> list[dict]:
     n = len(t["y"])
     split = torch.randperm(n, generator=torch.Generator().manual_seed(cfg.seed + 1), device="cpu")
@@ -195,22 +213,14 @@ def _phase1(t, policy, model, cfg: CausalConfig, trainer: Trainer) -> list[dict]
     opt_m = torch.optim.Adam(model.parameters(), lr=cfg.model_lr)
 
     def losses(idx):
-        sx = torch.cat([t["s"][idx], t["x"][idx]], -1)
-        return -policy.log_prob(t["s"][idx], t["x"][idx]).mean(), -model.log_prob(
-            sx, delta[idx]
-        ).mean()
+        return phase1_losses(policy, model, t["s"][idx], t["x"][idx], delta[idx])
 
     def epoch(_: int) -> dict[str, float]:
         tot_p = tot_m = 0.0
         batches = minibatches(len(train), cfg.batch_size, trainer.generator)
         for b in batches:
             lp, lm = losses(train[b])
-            opt_p.zero_grad()
-            lp.backward()
-            opt_p.step()
-            opt_m.zero_grad()
-            lm.backward()
-            opt_m.step()
+            phase1_step(opt_p, opt_m, lp, lm)
             tot_p, tot_m = tot_p + lp.item(), tot_m + lm.item()
         with torch.no_grad():
             vp, vm = losses(val if n_val else train)
