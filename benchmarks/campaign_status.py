@@ -39,12 +39,13 @@ def _read(path: Path) -> dict | None:
         return None
 
 
-def snapshot_file(run: Path) -> Path | None:
+def snapshot_state(run: Path) -> tuple[Path, dict] | None:
     """The readable state file a resume of ``run`` starts from (``snapshot.old``'s while
-    a swap was cut short), or None."""
+    a swap was cut short) and its contents, or None."""
     for name in ("snapshot", "snapshot.old"):
-        if _read(run / name / "state.json") is not None:
-            return run / name / "state.json"
+        state = _read(run / name / "state.json")
+        if state is not None:
+            return run / name / "state.json", state
     return None
 
 
@@ -54,8 +55,8 @@ def run_step(run: Path) -> tuple[int, bool]:
     done = _read(run / "done.json")
     if done is not None:
         return int(done["timesteps"]), True
-    path = snapshot_file(run)
-    return (int((_read(path) or {})["timesteps"]), False) if path is not None else (0, False)
+    snap = snapshot_state(run)
+    return (int(snap[1]["timesteps"]), False) if snap is not None else (0, False)
 
 
 def run_budget(run: Path, default: int) -> int:
@@ -87,7 +88,7 @@ def tree_lines(root: Path, budget: int, every: bool) -> list[str]:
         left += sum(run_budget(r, budget) - s for _, s, d, r in runs if not d)
         # When the newest snapshot was written: a session stopping just after one loses
         # least (the runs resume from their snapshots).
-        snaps = [f for _, _, d, r in runs if not d and (f := snapshot_file(r)) is not None]
+        snaps = [f[0] for _, _, d, r in runs if not d and (f := snapshot_state(r)) is not None]
         newest = f" (newest snapshot {_when(max(snaps, key=_mtime))})" if snaps else ""
         span = f", the others at {min(steps):,}-{max(steps):,}{newest}" if steps else ""
         lines.append(f"  {env} {arm}: {n_done}/{len(runs)} finished{span}")
