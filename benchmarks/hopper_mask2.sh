@@ -22,6 +22,14 @@ else
   few=3
 fi
 run() { python -m confounded_envs.benchmark run "${common[@]}" "$@"; }
+# A machine handed back without its cache: the finished seeds committed in the repo go
+# back into the default root (so they are skipped, not run again), and no new seed starts
+# under other library versions than the committed ones (a fresh pip picked mujoco 4.2.0).
+REPO=$(cd "$(dirname "$0")/.." && pwd)
+if [ -z "${HOPPER_MASK2_ROOT:-}" ]; then
+  python "$REPO/benchmarks/copy_finished_logs.py" --restore "$REPO/docs/results/runs" "$ROOT"
+fi
+python "$REPO/benchmarks/check_run_versions.py" "$REPO/docs/results/runs"
 case $STAGE in
   1)
     run --shaping none,causal,constant --seeds 10

@@ -21,6 +21,8 @@ from pathlib import Path
 __all__ = [
     "FIT_LIBRARIES",
     "library_versions",
+    "version_changes",
+    "version_pins",
     "requirements",
     "source_revision",
     "cpu_model",
@@ -40,6 +42,33 @@ def library_versions(names: Iterable[str] = FIT_LIBRARIES) -> dict[str, str]:
         except PackageNotFoundError:
             continue
     return out
+
+
+def version_changes(saved: dict[str, str], now: dict[str, str]) -> list[str]:
+    """The libraries whose version differs between ``saved`` and ``now`` (``"mujoco
+    4.1.0 then, 4.2.0 now"``), our own package and the git commit left out: they change
+    with every session's code, and what they change is checked by the settings.
+
+    >>> version_changes({"mujoco": "4.1.0", "git": "a"}, {"mujoco": "4.2.0", "git": "b"})
+    ['mujoco 4.1.0 then, 4.2.0 now']
+    """
+    own = {"confounded-envs", "git"}
+    names = sorted((saved.keys() | now.keys()) - own)
+    return [
+        f"{n} {saved.get(n, 'absent')} then, {now.get(n, 'absent')} now"
+        for n in names
+        if saved.get(n) != now.get(n)
+    ]
+
+
+def version_pins(saved: dict[str, str], now: dict[str, str]) -> str:
+    """The ``pip install`` arguments that bring ``now`` back to ``saved`` where both name a
+    library and disagree (``"mujoco==4.1.0"``); empty when there is nothing to pin.
+
+    >>> version_pins({"mujoco": "4.1.0", "numpy": "2.0"}, {"mujoco": "4.2.0", "numpy": "2.0"})
+    'mujoco==4.1.0'
+    """
+    return " ".join(f"{n}=={saved[n]}" for n in sorted(saved) if n in now and saved[n] != now[n])
 
 
 def requirements(names: Iterable[str] = ("gymnasium", "mujoco")) -> list[str]:

@@ -34,15 +34,34 @@ from confounded_envs.benchmark.results import (
     run_dir,
 )
 from confounded_envs.benchmark.snapshots import find_snapshot, snapshot_step
-from confounded_envs.provenance import FIT_LIBRARIES, library_versions, source_revision
-from confounded_envs.resume import changed_settings, lock_work_dir, refuse_mixed_resume
+from confounded_envs.provenance import (
+    FIT_LIBRARIES,
+    library_versions,
+    source_revision,
+    version_changes,
+    version_pins,
+)
+from confounded_envs.resume import (
+    MixedResumeError,
+    changed_settings,
+    lock_work_dir,
+    refuse_mixed_resume,
+)
 
 if TYPE_CHECKING:
     import numpy as np
 
     from confounded_envs.benchmark.tensorboard import TensorBoardLog
 
-__all__ = ["JobResult", "JobContext", "prepare_job", "check_compatible", "run_dir_of", "versions"]
+__all__ = [
+    "JobResult",
+    "JobContext",
+    "prepare_job",
+    "check_compatible",
+    "refuse_other_versions",
+    "run_dir_of",
+    "versions",
+]
 
 
 def run_dir_of(cfg: RunConfig) -> Path:
@@ -146,6 +165,7 @@ def check_compatible(
     if not path.is_file():
         return
     saved = json.loads(path.read_text())
+    refuse_other_versions(directory, saved.get("versions", {}))
     diff = changed_settings(RunConfig.from_dict(saved).identity(), cfg.identity())
     if saved.get("applied", {}).get("potential_sha256") != applied.get("potential_sha256"):
         diff.append("potential (checkpoint file changed)")
@@ -156,6 +176,20 @@ def check_compatible(
     if was is not None and was != now:
         diff.append(f"precision applied ({was} then, {now} now)")
     refuse_mixed_resume(directory, diff)
+
+
+def refuse_other_versions(directory: Path, saved: dict[str, str]) -> None:
+    """Refuse to continue a run under other library versions (a new machine's pip may
+    pick a newer mujoco): half a run on each would be neither's numbers."""
+    now = versions()
+    changed = version_changes(saved, now)
+    if changed:
+        pins = version_pins(saved, now)
+        raise MixedResumeError(
+            f"{directory} holds a run made with other library versions ({', '.join(changed)}); "
+            "resuming would mix them. Install the run's: "
+            + (f"pip install {pins}" if pins else f"the versions in {directory / CONFIG_FILE}")
+        )
 
 
 def versions() -> dict[str, str]:

@@ -16,8 +16,10 @@ from confounded_envs.benchmark.engines import run_job
 from confounded_envs.benchmark.envs import make_train_env
 from confounded_envs.benchmark.executors import run_jobs
 from confounded_envs.benchmark.plan import plan_jobs
+from confounded_envs.benchmark.runner import refuse_other_versions, versions
 from confounded_envs.benchmark.split_lr_sac import SplitLRSAC, make_sac
 from confounded_envs.checkpoints import CheckpointMetadata, save_checkpoint
+from confounded_envs.resume import MixedResumeError
 
 ENV = "ConfoundedHopper-v5-mask2"
 # Small learner, short episodes: each run takes a second or two on one core.
@@ -202,6 +204,23 @@ def test_resume_continues_from_the_snapshot_and_skips_finished_runs(
 
     with pytest.raises(ValueError, match="other settings"):
         run_job(replace(cfg, total_steps=600, eval_episodes=1))
+
+    # A new machine's pip picked another mujoco: the run is not continued under it.
+    saved = json.loads((run_dir / "config.json").read_text())
+    saved["versions"]["mujoco"] = "0.0.1"
+    (run_dir / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(ValueError, match=r"mujoco 0\.0\.1 then, .* pip install mujoco==0\.0\.1$"):
+        run_job(replace(cfg, total_steps=600))
+    assert list(_eval(run_dir)["timesteps"]) == [100, 200, 300, 400, 500]  # nothing redone
+
+
+def test_refuse_other_versions_names_the_change_and_the_pin(tmp_path):
+    now = versions()
+    refuse_other_versions(tmp_path, {**now, "git": "elsewhere"})  # own code: not a change
+    with pytest.raises(MixedResumeError, match=r"numpy 1\.0 then, .*pip install numpy==1\.0$"):
+        refuse_other_versions(tmp_path, {**now, "numpy": "1.0"})
+    with pytest.raises(MixedResumeError, match="mujoco absent then"):
+        refuse_other_versions(tmp_path, {k: v for k, v in now.items() if k != "mujoco"})
 
 
 @pytest.mark.slow
