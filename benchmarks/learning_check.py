@@ -23,6 +23,7 @@ Writes the markdown report and ``learning_check.png`` (the mean eval curves with
 from __future__ import annotations
 
 import argparse
+import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +36,8 @@ import yaml
 from confounded_envs.benchmark.compare import bootstrap_diff_ci, permutation_test
 from confounded_envs.benchmark.markdown import md_table
 from confounded_envs.benchmark.prereg import run_gaps, seed_list
+from confounded_envs.benchmark.protocol import EVAL_KEYS, protocol_of
+from confounded_envs.benchmark.results import CONFIG_FILE, run_dir
 from confounded_envs.benchmark.stats import FINAL_SHARE, seed_stats
 from confounded_envs.benchmark.summarize import load_evals
 from confounded_envs.errors import UserError, run_cli
@@ -60,6 +63,8 @@ class CheckPlan:
     variants: dict[str, Path]
     ratio_min: float
     p_min: float
+    eval_episodes: int = 10
+    settings: dict[str, dict[str, Any]] = field(default_factory=dict)  # variant -> its entry
 
 
 @dataclass
@@ -109,6 +114,7 @@ def load_check_plan(path: Path, root: Path | None) -> CheckPlan:
             tuple(sorted(set(stage1) | set(_added_seeds(rule["on_fail_stage1"], path)))),
             int(data["budget_steps"]), int(data["eval_every"]), str(data["reference"]),
             tuple(data["gated"]), trees, float(rule["ratio_min"]), float(rule["p_min"]),
+            int(data["eval_episodes"]), {name: dict(v) for name, v in variants.items()},
         )  # fmt: skip
     except (KeyError, TypeError, ValueError) as e:
         raise UserError(f"{path}: not a learning-check plan (missing or bad {e})") from None
@@ -140,6 +146,59 @@ def gaps(plan: CheckPlan, runs: pd.DataFrame, variants: list[str], seeds: tuple[
     for v in variants:
         out += run_gaps(v, runs[runs["variant"] == v], seeds, plan.budget, plan.every)
     return out
+
+
+def _config(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text()) if path.is_file() else None
+    except json.JSONDecodeError as e:
+        raise UserError(f"{path} is damaged ({e.msg}): rerun its run's command") from None
+
+
+def _planned(plan: CheckPlan, name: str) -> dict[str, Any]:
+    """What the plan fixes of a variant's runs, as ``config.json`` spells it."""
+    v = plan.settings.get(name, {})
+    out: dict[str, Any] = {"eval_every": plan.every, "eval_episodes": plan.eval_episodes}
+    if "engine" in v:
+        out["engine"] = v["engine"]
+    if v.get("engine") == "batched" and "precision" in v:
+        out["precision_applied"] = v["precision"]
+    return out
+
+
+def protocol_problems(plan: CheckPlan) -> list[str]:
+    """One line per setting on which the plan's runs (those with a ``config.json``) part
+    from the plan, or from each other: the evaluation across every variant, the learner
+    within a variant, and the SAC settings across variants but for the policy frequency
+    the plan gives each (the engines and snapshot cadences differ by design)."""
+    seen: dict[tuple[str, str], dict[str, Path]] = {}
+    problems = []
+    for name, tree in plan.variants.items():
+        for seed in plan.stage2:
+            run = run_dir(tree, plan.task, plan.method, seed)
+            config = _config(run / CONFIG_FILE)
+            if config is None:
+                continue
+            proto = protocol_of(config)
+            sac = dict(proto.get("sac") or {})
+            pf = sac.pop("policy_frequency", None)
+            want = plan.settings.get(name, {}).get("policy_frequency")
+            if want is not None and pf != want:
+                problems.append(f"{run}: policy_frequency {pf}, {want} in the plan's {name}")
+            for key, value in _planned(plan, name).items():
+                if proto.get(key) != value:
+                    problems.append(f"{run}: {key} {proto.get(key)}, {value} in the plan")
+            groups = {(k, ""): proto[k] for k in EVAL_KEYS}
+            groups |= {(k, name): v for k, v in proto.items() if k not in EVAL_KEYS}
+            groups[("sac but policy_frequency", "")] = sac
+            for group, value in groups.items():
+                seen.setdefault(group, {}).setdefault(json.dumps(value, sort_keys=True), run)
+    for (key, variant), values in seen.items():
+        if len(values) > 1:
+            among = f" of {variant}" if variant else ""
+            cases = "; ".join(f"{v} in {run}" for v, run in values.items())
+            problems.append(f"{key} differs between the runs{among}: {cases}")
+    return problems
 
 
 def per_seed_scores(plan: CheckPlan, runs: pd.DataFrame) -> pd.DataFrame:
@@ -238,9 +297,35 @@ def _section(
         parts.append(f"Stage {out.stage}, seeds {seed_list(out.seeds)}:")
         parts += [_seed_table(plan, out), _rule_table(plan, out, gate)]
     parts.append(f"**{'Verdict' if gate else 'Reading'}: {line}.**")
+    if gate and outs and outs[-1].passed:
+        parts.append(_what_a_pass_says(plan, outs))
     if missing:
         parts.append("Runs missing or short:\n\n" + "\n".join(f"- {m}" for m in missing))
     return "\n\n".join(parts)
+
+
+def _what_a_pass_says(plan: CheckPlan, outs: list[Outcome]) -> str:
+    """A pass is no evidence of a deficit, not evidence of none: the largest deficit each
+    metric's CI leaves open, and the second chance a failed first stage gives."""
+    last = outs[-1]
+    open_ = ", ".join(
+        f"{-r['lo'] / r['ref_mean']:.0%} on {r['metric']}" for r in last.rows if r["lo"] < 0
+    )
+    text = (
+        f"What the pass says: at this power the rule found no evidence that {last.variant} "
+        f"learns worse than {plan.reference}. It does not show that they learn alike"
+    )
+    text += (
+        f": the 95% CIs leave open a deficit of up to {open_} of the {plan.reference} mean."
+        if open_
+        else "."
+    )
+    if len(outs) > 1:
+        text += (
+            " The rule passes at either stage, so a variant that fails stage 1 has a second "
+            "chance: the design leans towards passing."
+        )
+    return text
 
 
 def _beside(plan: CheckPlan, runs: pd.DataFrame, scores: pd.DataFrame, variant: str):
@@ -327,6 +412,13 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> int:
         plan = load_check_plan(args.plan, args.root)
+        problems = protocol_problems(plan)
+        if problems:
+            raise UserError(
+                f"the runs do not follow one protocol ({len(problems)} problems): "
+                + " | ".join(problems)
+                + "; rerun the odd runs under the plan's flags"
+            )
         runs = load_runs(plan)
         md = report(plan, runs)
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -22,7 +22,7 @@ __all__ = ["METRIC_NAMES", "to_markdown", "budget_markdown", "comparisons_markdo
 # The compared per-seed metrics, as a caption names them.
 METRIC_NAMES = {
     "auc": "AUC (mean evaluation return up to the budget)",
-    "final_window": f"final-window mean (last {FINAL_SHARE:.0%} of the evaluations)",
+    "final_window": f"final-window mean (last ceil({FINAL_SHARE:.0%}) of the evaluations)",
     "best": "best return (mean of per-seed maxima of the rolling mean)",
     "final": "final return (the last evaluation)",
 }

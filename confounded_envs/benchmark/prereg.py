@@ -277,6 +277,13 @@ def _stages(data: _Map, arms: dict[str, tuple[int, ...]], at: _Where) -> tuple[d
                 raise UserError(
                     f"{at(stage, arm)}: stage {i} drops seeds of {arm!r}: stages add seeds"
                 )
+        if i == 1 and (unnamed := [a for a in arms if a not in seeds]):
+            # Nothing to keep at the first look: an arm left out would be missing from it
+            # (its comparisons could not be tested there).
+            raise UserError(
+                f"{at(design, 'stages')}: stage 1 must name every arm of 'arms'; it leaves "
+                f"out {', '.join(map(repr, unnamed))}"
+            )
         out.append(seeds)
     if out[-1] != arms:
         raise UserError(
@@ -352,6 +359,11 @@ def load_plan(path: str | Path) -> Plan:
         sec_alpha, _stages(data, arms, at), str(kind),
         _futility(design, 2 if primary.alternative == "two-sided" else 1, at),
     )  # fmt: skip
+    if plan.budget_steps % plan.eval_every:
+        raise UserError(
+            f"{at(data, 'budget_steps')}: budget_steps ({plan.budget_steps:,}) must be a "
+            f"multiple of eval_every ({plan.eval_every:,}), so that an evaluation falls on it"
+        )
     if len(plan.stages) > 1 and np.any(np.diff(plan.information()) <= 0):
         raise UserError(
             f"{at(where, 'stages')}: every stage must add seeds to {primary.arm!r} or "

@@ -3,7 +3,8 @@ must have alike.
 
 - The evaluation (:data:`EVAL_KEYS`: cadence, episodes, episode limit): every arm.
 - The learner (:data:`LEARNER_KEYS`: engine, precision applied, SAC settings, frame
-  stack): every arm of one learner. An arm with an engine of its own
+  stack, and the snapshot cadence where the engine ends episodes at a snapshot, that is
+  every engine but SB3): every arm of one learner. An arm with an engine of its own
   (:data:`~confounded_envs.benchmark.config.ENGINE_OF_ARM`: recurrent SAC) or one only
   SB3 runs (:data:`~confounded_envs.benchmark.config.SB3_ONLY_ARMS`: frame stacking) is
   another learner by design, and is compared with its own seeds only. The SAC settings
@@ -46,7 +47,7 @@ __all__ = [
 ]
 
 EVAL_KEYS = ("eval_every", "eval_episodes", "max_episode_steps")
-LEARNER_KEYS = ("engine", "precision_applied", "sac", "frame_stack")
+LEARNER_KEYS = ("engine", "precision_applied", "sac", "frame_stack", "snapshot_every")
 PROTOCOL_KEYS = (*LEARNER_KEYS, *EVAL_KEYS)
 
 
@@ -57,6 +58,10 @@ def protocol_of(config: dict[str, Any]) -> dict[str, Any]:
     applied = config.get("engine_applied") or {}
     out = {k: config.get(k) for k in PROTOCOL_KEYS}
     out["precision_applied"] = applied.get("precision_applied")
+    if config.get("engine") == "sb3":
+        # Only the engines of our own end the training episodes at a snapshot (a part of
+        # the run: RunConfig.mutable_fields); SB3's snapshot changes nothing it trains on.
+        out["snapshot_every"] = None
     if isinstance(out["sac"], dict):
         defaults = json.loads(json.dumps(dataclasses.asdict(SACConfig()), default=str))
         out["sac"] = {k: v for k, v in {**defaults, **out["sac"]}.items() if k != "device"}

@@ -40,6 +40,7 @@ __all__ = [
     "curve_best",
     "env_table",
     "final_window",
+    "final_window_size",
     "place_full_runs",
     "seed_stats",
 ]
@@ -54,15 +55,22 @@ FINAL_SHARE = 0.1
 
 
 # -- per seed and per env ----------------------------------------------------------------
-def final_window(returns: np.ndarray, share: float = FINAL_SHARE) -> float:
-    """The mean of the last ``ceil(share * n)`` evaluations (at least one).
+def final_window_size(n: int, share: float = FINAL_SHARE) -> int:
+    """How many of ``n`` evaluations the final window holds: ``ceil(share * n)``, at least 1.
 
     ``ceil`` of an exact decimal product can land one above it in floating point
     (``0.1 * 30`` is ``3.0000000000000004``), so the count is rounded first.
+
+    >>> final_window_size(75), final_window_size(30), final_window_size(25)
+    (8, 3, 3)
     """
+    return max(1, math.ceil(round(share * n, 9)))
+
+
+def final_window(returns: np.ndarray, share: float = FINAL_SHARE) -> float:
+    """The mean of the last :func:`final_window_size` evaluations."""
     n = len(returns)
-    k = max(1, math.ceil(round(share * n, 9)))
-    return float(np.mean(returns[n - k :]))
+    return float(np.mean(returns[n - final_window_size(n, share) :]))
 
 
 def _smoothed(r: np.ndarray, window: int) -> np.ndarray:

@@ -133,12 +133,20 @@ def load_evals(run_dirs: str | Path | Sequence[str | Path]) -> pd.DataFrame:
     """
     roots = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
     frames = []
+    seen: dict[tuple[str, ...], Path] = {}
     for root in roots:
         if not Path(root).is_dir():
             raise UserError(f"{root}: no such results directory")
         for path in sorted(Path(root).glob(f"*/*/seed*/{EVAL_FILE}")):
             if not path.parent.name.removeprefix("seed").isdigit():
                 continue  # not a run directory of ours (seed<k>)
+            run = path.parent.relative_to(root).parts
+            if run in seen:  # two copies would be read as one run of twice the evaluations
+                raise UserError(
+                    f"{seen[run]} and {path} are the same run ({'/'.join(run)}) in two results "
+                    "trees; pass only one of them"
+                )
+            seen[run] = path
             df = _load_one(path)
             if not df.empty:
                 frames.append(df)
@@ -166,6 +174,22 @@ def _apply_plan(
     if opts.max_steps is None:
         opts = replace(opts, max_steps=plan.budget_steps)
     return result, opts
+
+
+def _drop_short_runs(evals: pd.DataFrame, budget: int) -> tuple[pd.DataFrame, str]:
+    """The evaluations of the runs that reach ``budget``, and a note naming the others
+    (a run still going would enter the tables with its final window read early)."""
+    last = evals.groupby(["env", "method", "seed"])["timesteps"].max()
+    short = last[last < budget]
+    if short.empty:
+        return evals, ""
+    keep = ~evals.set_index(["env", "method", "seed"]).index.isin(short.index)
+    runs = "; ".join(f"{m} seed {s} ({t:,})" for (_, m, s), t in short.items())
+    note = (
+        f"Left out of the tables below: {len(short)} run(s) short of the plan's budget of "
+        f"{budget:,} steps (last evaluation in brackets): {runs}.\n\n"
+    )
+    return evals[keep].reset_index(drop=True), note
 
 
 def _exploratory(md: str) -> str:
@@ -208,6 +232,9 @@ def summarize(
         evals = evals[evals["timesteps"] <= opts.max_steps].reset_index(drop=True)
         if evals.empty:
             raise UserError(f"no evaluation at or before --max-steps {opts.max_steps}")
+    short = ""
+    if result is not None:  # the plan's budget: a run short of it would be scored early
+        evals, short = _drop_short_runs(evals, result.plan.budget_steps)
     stats = normalise(seed_stats(evals, opts.window), opts.baseline, opts.ref_scores)
     per_env = env_table(stats, [c for c in _SCORE_COLUMNS if c in stats])
     per_env = per_env.merge(curve_best(evals, opts.window), on=["env", "method"], how="left")
@@ -230,7 +257,7 @@ def summarize(
     if result is not None:
         from confounded_envs.benchmark.verdict import plan_markdown
 
-        md = plan_markdown(result, opts) + "\n" + _exploratory(md)
+        md = plan_markdown(result, opts) + "\n" + _exploratory(short + md)
         files.append(out / "plan_looks.csv")
         pd.DataFrame([vars(lk) for lk in result.looks]).to_csv(files[-1], index=False)
     files[0].write_text(md)

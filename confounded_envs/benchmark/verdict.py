@@ -31,7 +31,7 @@ from confounded_envs.benchmark.config import DISPLAY, SummaryOptions
 from confounded_envs.benchmark.markdown import METRIC_NAMES, md_table
 from confounded_envs.benchmark.prereg import Comparison, Plan, missing_runs, seed_list
 from confounded_envs.benchmark.sequential import boundaries, nominal_level
-from confounded_envs.benchmark.stats import seed_stats
+from confounded_envs.benchmark.stats import final_window_size, seed_stats
 from confounded_envs.errors import UserError
 
 __all__ = ["MC_CLOSE", "Look", "PlanResult", "apply_plan", "plan_markdown", "seeds_text"]
@@ -62,6 +62,16 @@ class Look:
     """splits scored (all of them when exact; the Monte Carlo draws otherwise)"""
     p_opposite: float = math.nan
     """the p for the other direction, which futility ``opposite`` compares with the level"""
+    opposite_level: float = math.nan
+    """the level ``p_opposite`` is compared with: the nominal level at an interim look with
+    futility ``opposite``, NaN where no rule reads it (the last look, other futility)"""
+    p_above: float = math.nan
+    """futility ``p_above``'s threshold for ``p`` at an interim look (NaN elsewhere)"""
+    rci_lo: float = math.nan
+    rci_hi: float = math.nan
+    """the repeated confidence bound of the difference at this look's own level: in the
+    primary's direction ``diff -/+ z_k SE`` (Welch's SE, the normal quantile), both sides
+    two-sided; it excludes 0 about where the look's test rejects, unlike the bootstrap CI"""
 
     def _se(self, p: float) -> float:
         if self.exact or not self.splits or not math.isfinite(p):
@@ -75,11 +85,15 @@ class Look:
 
     @property
     def decided_by_draw(self) -> bool:
-        """A Monte Carlo p (or, for futility, the opposite one) so close to the level that
-        another draw could flip the look."""
+        """A Monte Carlo p so close to a level a rule of this look reads that another draw
+        could flip the look: ``p`` against the nominal level, and at an interim look the
+        futility rule's pair (``p_opposite`` against ``opposite_level``, or ``p`` against
+        ``p_above``). Pairs no rule reads are not flagged."""
+        pairs = ((self.p, self.nominal), (self.p_opposite, self.opposite_level),
+                 (self.p, self.p_above))  # fmt: skip
         return not self.exact and any(
-            math.isfinite(p) and abs(p - self.nominal) <= MC_CLOSE * self._se(p)
-            for p in (self.p, self.p_opposite)
+            math.isfinite(p) and math.isfinite(level) and abs(p - level) <= MC_CLOSE * self._se(p)
+            for p, level in pairs
         )
 
 
@@ -124,11 +138,29 @@ def _look(plan: Plan, per_seed: pd.DataFrame, k: int, z: float, opts: SummaryOpt
     p = perm.p(c.alternative)
     p_opp = perm.p(_OPPOSITE.get(c.alternative, "two-sided"))
     lo, hi = bootstrap_diff_ci(a, b, opts.reps, opts.confidence, opts.seed)
+    interim = k < len(plan.stages) - 1
+    diff = float(a.mean() - b.mean())
+    rci = _repeated_bound(diff, a, b, float(z), c.alternative)
     return Look(
         k + 1, len(a), len(b), float(plan.information()[k]), float(z), nominal,
-        float(a.mean() - b.mean()), lo, hi, p, perm.exact, _verdict(plan, k, p, p_opp, nominal),
+        diff, lo, hi, p, perm.exact, _verdict(plan, k, p, p_opp, nominal),
         perm.n_splits, p_opp,
+        opposite_level=nominal if interim and plan.futility == "opposite" else math.nan,
+        p_above=plan.futility if interim and isinstance(plan.futility, float) else math.nan,
+        rci_lo=rci[0], rci_hi=rci[1],
     )  # fmt: skip
+
+
+def _repeated_bound(
+    diff: float, a: np.ndarray, b: np.ndarray, z: float, alternative: str
+) -> tuple[float, float]:
+    """``diff -/+ z SE`` (Welch's SE, ddof 1), open on the side the test does not look at:
+    the repeated confidence bound of a group-sequential look (Jennison and Turnbull,
+    ch. 9), a normal approximation that covers less than its level at few seeds."""
+    se = math.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))
+    lo = -math.inf if alternative == "less" else diff - z * se
+    hi = math.inf if alternative == "greater" else diff + z * se
+    return lo, hi
 
 
 def _secondary(
@@ -150,7 +182,11 @@ def _secondary(
         rows.append(row)
     out = pd.DataFrame(rows, columns=["comparison", "metric", "alternative", "n_arm", "n_other",
                                       "diff", "diff_lo", "diff_hi", "p"])  # fmt: skip
-    out["holm_p"] = holm(out["p"].to_numpy(dtype=np.float64)) if len(out) else []
+    # An untestable member counts as p = 1, so the family keeps its registered size m
+    # (dropping it would adjust less than the plan said); it is still reported untested.
+    untested = ~np.isfinite(out["p"].to_numpy(dtype=np.float64))
+    family = np.where(untested, 1.0, out["p"].to_numpy(dtype=np.float64))
+    out["holm_p"] = np.where(untested, np.nan, holm(family)) if len(out) else []
     out["result"] = [
         NO_TEST
         if not np.isfinite(p)
@@ -202,16 +238,27 @@ def _diff_cell(diff: float, lo: float, hi: float) -> str:
     return f"{diff:.1f}" if not np.isfinite(lo) else f"{diff:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
-def _looks_md(result: PlanResult) -> str:
+def _bound_cell(lo: float, hi: float) -> str:
+    if not (math.isfinite(lo) or math.isfinite(hi)):
+        return "-"
+    if not math.isfinite(hi):
+        return f">= {lo:.1f}"
+    if not math.isfinite(lo):
+        return f"<= {hi:.1f}"
+    return f"[{lo:.1f}, {hi:.1f}]"
+
+
+def _looks_md(result: PlanResult, pct: int) -> str:
     header = ["Look", "Seeds (arm vs other)", "Information", "z boundary", "Nominal level",
-              "Difference [CI]", "Permutation p", "Verdict"]  # fmt: skip
+              f"Difference [{pct}% bootstrap CI]", "Repeated bound", "Permutation p",
+              "Verdict"]  # fmt: skip
     rows = []
     for lk in result.looks:
         how = "exact" if lk.exact else f"MC, {lk.splits:,} splits, SE {lk.mc_se:.4f}"
         rows.append(
             [str(lk.stage), f"{lk.n_arm} vs {lk.n_other}", f"{lk.information:.2f}",
              f"{lk.boundary:.3f}", f"{lk.nominal:.4f}", _diff_cell(lk.diff, lk.diff_lo, lk.diff_hi),
-             f"{lk.p:.4f} ({how})", lk.verdict]
+             _bound_cell(lk.rci_lo, lk.rci_hi), f"{lk.p:.4f} ({how})", lk.verdict]
         )  # fmt: skip
     return md_table(header, rows)
 
@@ -262,10 +309,18 @@ def plan_markdown(result: PlanResult, opts: SummaryOptions) -> str:
     head = (
         f"## Pre-registered analysis: {plan.name}\n\n"
         f"Plan `{plan.path}`: {plan.env}, budget {plan.budget_steps:,} steps, evaluations "
-        f"every {plan.eval_every:,}. Primary: {METRIC_NAMES.get(c.metric, c.metric)}, "
+        f"every {plan.eval_every:,}. Primary: {METRIC_NAMES.get(c.metric, c.metric)}"
+        f"{_window_text(plan) if c.metric == 'final_window' else ''}, "
         f"{_name(c)}, {c.alternative}, alpha {plan.alpha:g}; {design}{futility}. Each look "
         "compares the permutation p of the difference of means with its nominal level "
-        f"(1 - Phi(z), twice that two-sided); {pct}% bootstrap CI of the difference."
+        f"(1 - Phi(z), twice that two-sided). The {pct}% bootstrap CI (percentile, two-sided, "
+        "not adjusted for the looks) describes the difference; it is not the test, and a "
+        "final p between the two-sided and the one-sided level is significant beside a CI "
+        "that holds 0. The repeated bound, the difference minus z times Welch's SE in the "
+        "primary's direction (a normal approximation, which covers less than its level at "
+        "few seeds), is the one that matches the look's level. A difference after an early "
+        "stop for effect is biased upward: the stop selected it. Monte Carlo p's and the "
+        f"bootstrap are seeded: the same with the same numpy (here {np.__version__})."
     )
     verdict = f"**Verdict of the plan: {result.verdict}.**"
     close = [lk.stage for lk in result.looks if lk.decided_by_draw]
@@ -279,9 +334,16 @@ def plan_markdown(result: PlanResult, opts: SummaryOptions) -> str:
         nxt = len(result.looks) + 1
         verdict += f" Stage {nxt} still lacks: {'; '.join(result.waiting)}."
     seeds = "\n".join(f"- look {k + 1}: {seeds_text(plan, k)}" for k in range(len(result.looks)))
-    parts = [head, _looks_md(result), "Seeds at each look:\n\n" + seeds, verdict]
+    parts = [head, _looks_md(result, pct), "Seeds at each look:\n\n" + seeds, verdict]
     parts.append(_secondary_md(result))
     return "\n\n".join(p for p in parts if p) + "\n"
+
+
+def _window_text(plan: Plan) -> str:
+    n = plan.budget_steps // plan.eval_every
+    k = final_window_size(n)
+    first = plan.budget_steps - (k - 1) * plan.eval_every
+    return f" (here the last {k} of {n}: steps {first:,} to {plan.budget_steps:,})"
 
 
 def seeds_text(plan: Plan, stage: int) -> str:

@@ -6,6 +6,7 @@ import dataclasses
 import json
 import textwrap
 
+import numpy as np
 import pytest
 from scipy.stats import norm
 
@@ -142,8 +143,35 @@ def test_a_monte_carlo_p_near_its_level_is_flagged_as_decided_by_the_draw():
     assert near.decided_by_draw  # 0.0008 from the level: under 3 SE
     assert not dataclasses.replace(near, p=0.0510).decided_by_draw  # 5.8 SE away
     assert not dataclasses.replace(near, exact=True).decided_by_draw
+    # At an interim look with futility 'opposite' the other direction's p near the level
+    # is flagged; where no rule reads it (the last look: opposite_level NaN) it is not.
     futile = dataclasses.replace(near, p=0.99, p_opposite=0.0049, nominal=0.0048)
-    assert futile.decided_by_draw  # the futility side near its level: also flagged
+    assert not futile.decided_by_draw
+    assert dataclasses.replace(futile, opposite_level=0.0048).decided_by_draw
+    # The review's case: the final look, p far from its level, p_opposite at it: no flag.
+    final = dataclasses.replace(near, p=0.952, p_opposite=0.0483)
+    assert not final.decided_by_draw
+    # Futility p_above: p near the threshold (0.50 +- 0.0011 at 3 SE) is what a draw flips.
+    above = dataclasses.replace(near, p=0.5005, p_above=0.5)
+    assert above.decided_by_draw and not dataclasses.replace(above, p=0.51).decided_by_draw
+
+
+def test_looks_carry_the_rules_levels_and_the_repeated_bound(tmp_path):
+    runs = tmp_path / "runs"
+    none = [21, 22, 23, 24, 25, 27]
+    causal = [26, 28, 29, 30, 31, 32]
+    _runs(runs, "none", none)
+    _runs(runs, "causal", causal)
+    (look,) = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, TWO_STAGES)).plan.looks
+    # By hand: means 142/6 and 176/6, diff 17/3; both samples' squared deviations sum
+    # to 23 1/3, so each variance (ddof 1) is 70/15 and Welch's SE is sqrt(14/9)
+    diff, se = 17 / 3, (14 / 9) ** 0.5
+    assert look.diff == pytest.approx(diff)
+    assert look.rci_lo == pytest.approx(diff - look.boundary * se) and look.rci_hi == np.inf
+    assert np.isnan(look.opposite_level) and np.isnan(look.p_above)  # TWO_STAGES: no futility
+    md = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, TWO_STAGES)).markdown
+    assert f"| >= {diff - look.boundary * se:.1f} |" in md  # the one-sided repeated bound
+    assert "not adjusted for the looks" in md and f"numpy (here {np.__version__})" in md
 
 
 def test_secondaries_at_a_look_that_continues_are_labelled_interim(tmp_path):
@@ -169,9 +197,12 @@ def test_futility_rules_stop_at_the_interim_look(tmp_path):
     s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, opposite))
     assert s.plan.looks[0].p == pytest.approx(1.0)
     assert s.plan.verdict == "stop: futility (significantly worse)"
+    look = s.plan.looks[0]
+    assert look.opposite_level == look.nominal and np.isnan(look.p_above)
     above = TWO_STAGES + "      futility: {p_above: 0.5}\n"
     s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, above, "above.yaml"))
     assert s.plan.verdict == "stop: futility/no effect"
+    assert s.plan.looks[0].p_above == 0.5 and np.isnan(s.plan.looks[0].opposite_level)
 
 
 def test_runs_that_do_not_match_the_plan_are_listed_and_exit_2(tmp_path, capsys):
@@ -275,6 +306,31 @@ def test_runs_made_with_another_protocol_are_refused(tmp_path, capsys):
     assert capsys.readouterr().err.count("\n") == 1
 
 
+def test_the_snapshot_cadence_is_protocol_for_our_engines_only(tmp_path):
+    from confounded_envs.benchmark.protocol import protocol_problems
+
+    runs = tmp_path / "runs"
+    _runs(runs, "none", [10, 20, 30])
+    _runs(runs, "causal", [40, 50, 60])
+    _runs(runs, "trex", [40, 50, 60])
+    plan = load_plan(_plan(tmp_path, ONE_LOOK))
+    for method in ("none", "causal", "trex"):
+        for seed in range(3):
+            _config(runs, method, seed, snapshot_every=10_000)
+    assert protocol_problems(plan, [runs]) == []
+    # The batched engine ends its training episodes at a snapshot: another cadence is
+    # another training run.
+    _config(runs, "causal", 2, snapshot_every=20_000)
+    (problem,) = protocol_problems(plan, [runs])
+    assert problem.startswith("snapshot_every differs between the runs: 10000 in ")
+    assert "causal/seed2" in problem
+    # SB3 trains the same whatever the cadence: not a protocol setting there.
+    for method in ("none", "causal", "trex"):
+        for seed in range(3):
+            _config(runs, method, seed, engine="sb3", snapshot_every=10_000 * (seed + 1))
+    assert protocol_problems(plan, [runs]) == []
+
+
 def test_an_arm_with_its_own_engine_is_its_own_learner_but_shares_the_evaluation(tmp_path):
     from confounded_envs.benchmark.prereg import load_plan
     from confounded_envs.benchmark.protocol import protocol_problems
@@ -302,3 +358,60 @@ def test_an_arm_with_its_own_engine_is_its_own_learner_but_shares_the_evaluation
     assert protocol_problems(plan, [runs]) == [
         f"eval_episodes is 10 in the runs ({runs / HOP / 'none' / 'seed0'}), 2 in the plan"
     ]
+
+
+def test_a_stage_one_that_leaves_out_an_arm_is_refused(tmp_path):
+    body = TWO_STAGES.replace(
+        "arms: {none: 12, causal: 12}", "arms: {none: 12, causal: 12, trex: 6}"
+    )
+    body = body.replace("- {none: 12, causal: 12}", "- {none: 12, causal: 12, trex: 6}")
+    with pytest.raises(UserError, match=r"line \d+: stage 1 must name every arm .*'trex'"):
+        load_plan(_plan(tmp_path, body))
+
+
+def test_a_budget_off_the_evaluation_grid_is_refused(tmp_path):
+    body = ONE_LOOK.replace("eval_every: 100", "eval_every: 300")
+    with pytest.raises(UserError, match=r"line 3: budget_steps \(1,000\) must be a multiple of"):
+        load_plan(_plan(tmp_path, body))
+
+
+def test_exploratory_tables_leave_out_runs_short_of_the_budget(tmp_path):
+    runs = tmp_path / "runs"
+    _runs(runs, "none", [10, 20, 30])
+    _runs(runs, "causal", [40, 50, 60])
+    _runs(runs, "trex", [40, 50, 60])
+    _run(runs, "causal", 3, 1000.0, steps=500)  # a seed beyond the plan, still going
+    s = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, ONE_LOOK))
+    assert s.plan.looks[0].n_arm == 3  # the plan never counted it
+    assert sorted(s.per_seed.loc[s.per_seed["method"] == "causal", "seed"]) == [0, 1, 2]
+    assert "Left out of the tables below: 1 run(s) short of the plan's budget of 1,000" in (
+        s.markdown
+    )
+    assert "causal seed 3 (500)" in s.markdown
+    assert s.markdown.index("# Exploratory") < s.markdown.index("Left out of the tables")
+
+
+def test_the_same_run_in_two_trees_is_refused(tmp_path):
+    for tree in ("a", "b"):
+        _runs(tmp_path / tree, "none", [10])
+    with pytest.raises(UserError, match=r"same run \(ConfoundedHopper-v5-mask2/none/seed0\)"):
+        summarize([tmp_path / "a", tmp_path / "b"], opts=OPTS, plots=False)
+
+
+def test_an_untestable_secondary_keeps_the_family_size(tmp_path):
+    runs = tmp_path / "runs"
+    _runs(runs, "none", [10, 20, 30])
+    _runs(runs, "causal", [40, 50, 60])
+    _runs(runs, "constant", [40, 50, 60])
+    _runs(runs, "trex", [40])
+    body = ONE_LOOK.replace("trex: 3}", "trex: 1, constant: 3}").replace(
+        "[trex - none, causal - trex]", "[trex - none, constant - none]"
+    )
+    sec = summarize(runs, opts=OPTS, plots=False, plan=_plan(tmp_path, body)).plan.secondary
+    sec = sec.set_index("comparison")
+    # trex has one seed: no test. Its slot counts as p = 1, so Holm's m stays 2 and
+    # constant - none's p of 1/20 becomes 2 x 0.05 = 0.1 (dropping trex would leave 0.05).
+    assert np.isnan(sec.at["trex - none", "p"]) and np.isnan(sec.at["trex - none", "holm_p"])
+    assert sec.at["trex - none", "result"] == "no test possible"
+    assert sec.at["constant - none", "p"] == pytest.approx(0.05)
+    assert sec.at["constant - none", "holm_p"] == pytest.approx(0.1)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import sys
 from pathlib import Path
@@ -75,6 +76,8 @@ def test_pass_at_stage_1(lc, tmp_path):
     assert "**Verdict: pass at stage 1: batched becomes the default engine.**" in md
     assert "| mean ± std | 102 ± 2 | 202 ± 2 | 102 ± 2 | 202 ± 2 |" in md  # std of 0..4: 1.58
     assert f"## {BESIDE} against sb3 (reported beside)" in md and "would pass" in md
+    # Every bootstrap difference is above 0: no deficit left open, and no second stage.
+    assert "It does not show that they learn alike." in md and "second chance" not in md
     assert (tmp_path / "report" / "learning_check.png").is_file()
 
 
@@ -108,6 +111,12 @@ def test_stage_2_pass_and_fail(lc, tmp_path):
     stage2 = outs[1].rows[0]
     assert stage2["p"] == pytest.approx(0.5 + 0.5 * with_1000)  # 0.7070
     assert stage2["splits"] == math.comb(20, 10) and stage2["ratio"] == pytest.approx(1.7)
+    # A resample with the 1000 twice puts sb3 above batched: the CI leaves a deficit open.
+    assert stage2["lo"] < 0
+    md = _check(lc, root, tmp_path)
+    deficit = f"{-stage2['lo'] / stage2['ref_mean']:.0%} on auc"
+    assert f"the 95% CIs leave open a deficit of up to {deficit}" in md
+    assert "a variant that fails stage 1 has a second chance" in md
 
     low = tmp_path / "low"
     _runs(low, REF, range(200, 210))
@@ -136,3 +145,41 @@ def test_a_bad_plan_is_one_error_line(lc, tmp_path, capsys):
     bad.write_text("task: Hopper-v5\nseeds: [0, 1\n")
     assert lc.main(["--plan", str(bad), "--out", str(tmp_path / "x.md")]) == 2
     assert f"error: {bad}: cannot read the plan" in capsys.readouterr().err
+
+
+def _config(root, variant, seed, **changes):
+    config = {"engine": "batched", "engine_applied": {"precision_applied": "fp32"},
+              "sac": {"batch_size": 512, "policy_frequency": 1}, "eval_every": 4000,
+              "eval_episodes": 10, "frame_stack": 4, "max_episode_steps": None,
+              "snapshot_every": 10_000}  # fmt: skip
+    if variant == REF:
+        config.update(engine="sb3", engine_applied={}, snapshot_every=25_000)
+    if variant == BESIDE:
+        config["sac"] = {"batch_size": 512, "policy_frequency": 2}
+    config.update(changes)
+    (root / variant / "Hopper-v5" / "full" / f"seed{seed}" / "config.json").write_text(
+        json.dumps(config)
+    )
+
+
+def test_runs_off_the_plans_protocol_are_refused(lc, tmp_path, capsys):
+    root = tmp_path / "runs"
+    for variant in (REF, GATED, BESIDE):
+        _runs(root, variant, range(100, 105))
+        for seed in range(5):
+            _config(root, variant, seed)
+    plan = lc.load_check_plan(PLAN, root)
+    # The engines, snapshot cadences and policy frequencies differ as the plan says.
+    assert lc.protocol_problems(plan) == []
+    _config(root, GATED, 3, eval_episodes=5)
+    _config(root, BESIDE, 0, sac={"batch_size": 256, "policy_frequency": 2})
+    _config(root, REF, 1, sac={"batch_size": 512, "policy_frequency": 2})
+    problems = lc.protocol_problems(plan)
+    assert any(p.endswith("seed3: eval_episodes 5, 10 in the plan") for p in problems)
+    assert any("sb3/Hopper-v5/full/seed1: policy_frequency 2, 1 in the plan's sb3" in p
+               for p in problems)  # fmt: skip
+    assert any(p.startswith("sac but policy_frequency differs between the runs: ")
+               and '"batch_size": 256' in p for p in problems)  # fmt: skip
+    assert lc.main(["--root", str(root), "--out", str(tmp_path / "x.md")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "do not follow one protocol" in err
