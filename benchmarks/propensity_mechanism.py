@@ -43,7 +43,8 @@ from potentials.nets import TanhGaussian
 ACT_DIM = 3  # Hopper's actions
 SIGMAS = (0.02, 0.05, 0.1, 0.2, 0.4, 0.7, 1.0)
 SETTINGS = {
-    "paper": {},
+    "paper": {},  # the alternatives' mean clamped (the authors' order, the default)
+    "paper, each clamped": {"alternatives_clamp": "each"},  # the packaged fits' order
     "no clamp": {"log_density_max": 50.0},
     "no clamp, no push": {"log_density_max": 50.0, "min_action_gap": 0.0},
 }

@@ -35,7 +35,9 @@ SIGMAS = (0.1, 0.2, 0.4)
 EXPERTISE = (1.0, 0.0, -1.0)
 RULES: dict[str, dict] = {
     "Theorem 1 (cell probability)": {"rule": "theorem"},
-    "paper (gap 0.1)": {"rule": "paper", "gap": 0.1},
+    # each alternative's log density clamped, as the packaged fits (and this table's
+    # committed run, 2026-12-18, made before the fit's alternatives_clamp option)
+    "paper (gap 0.1)": {"rule": "paper", "gap": 0.1, "alternatives_clamp": "each"},
     "box 0.1": {"rule": "box", "gap": 0.1},
     "box 0.3": {"rule": "box", "gap": 0.3},
     "box 0.5": {"rule": "box", "gap": 0.5},

@@ -32,7 +32,7 @@ import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import torch
 
@@ -60,6 +60,9 @@ __all__ = [
 
 Propensity = Literal["paper", "box"]
 """the rules for the data branch's weight p (:attr:`CausalConfig.propensity`)"""
+AlternativesClamp = Literal["mean", "each"]
+"""where the paper rule clamps the alternatives' log densities
+(:attr:`CausalConfig.alternatives_clamp`)"""
 
 
 @dataclass
@@ -70,7 +73,16 @@ class CausalConfig:
     implementation as the project's issue reports it: targets updated every 3 steps
     (the table's "Policy Training Frequency 3"; its "Target Update Interval" is 1),
     plain ReLU MLPs (the table lists "3 residual blocks"), rewards standardised
-    ``(y - mean) / std`` for the paper's "mean-normalised" (stored in the checkpoint).
+    ``(y - mean) / std`` for the paper's "mean-normalised" (stored in the checkpoint),
+    the alternatives' mean log density clamped (:attr:`alternatives_clamp`).
+
+    Known differences from the authors' code where the paper is silent (kept: none is a
+    hyperparameter the paper gives, and each would change every fit): no weight decay on
+    the phase-1 nets (theirs 1e-5 on every net; here the value nets only); PyTorch's
+    default initialisation (theirs uniform in [-0.01, 0.01], zero biases); an alternative
+    inside the gap is pushed away from the taken action on the side it was drawn (theirs
+    +0.1, or -0.1 near the upper bound); phase 1 keeps the truncated steps (theirs drops
+    them: a truncation's logged next state is a true one in Gymnasium's API).
     """
 
     gamma: float = 0.99
@@ -114,6 +126,13 @@ class CausalConfig:
     """clamp of the log densities in p (lower)"""
     log_density_max: float = -0.01
     """clamp of the log densities in p (upper)"""
+    alternatives_clamp: AlternativesClamp = "mean"
+    """with ``propensity="paper"``, what of the alternatives is clamped: ``mean``, their
+    mean log density (the authors' code: ``clamp(mean_k log P(x_k|s))``); ``each``, every
+    alternative's log density before the mean (the packaged checkpoints' fits, made before
+    this option; a record without the key was made so). ``each`` lowers the mean where
+    alternatives sit above the upper clamp, so its p is the higher one unless some sit
+    below the lower clamp"""
     val_fraction: float = 0.05
     """share of transitions held out to select the phase-1 models"""
     fresh_alternatives: bool = False
@@ -130,6 +149,10 @@ class CausalConfig:
     and speed in docs/performance.md"""
     seed: int = 0
     """seed of every random draw"""
+
+    BEFORE: ClassVar[dict[str, Any]] = {"alternatives_clamp": "each"}
+    """the value a setting had before it became an option: a saved fit (or checkpoint
+    record) without the key was made with it, not with today's default"""
 
     RANGES: ClassVar[dict[str, str]] = {
         "gamma": "fraction",  # < 1: the value clip is [min, max] reward / (1 - gamma)
@@ -268,10 +291,16 @@ def relative_density(policy, s, x, cfg: CausalConfig, gen: torch.Generator):
     lp_taken = policy.log_prob_from(mu, log_std, x)
     x_alt = _pushed_alternatives(mu, log_std, x, cfg, gen)
     lp_alt = policy.log_prob_from(mu, log_std, x_alt)  # (K, B)
-    raw = (lp_taken <= lo, lp_taken >= hi, lp_alt <= lo, lp_alt >= hi)
+    if cfg.alternatives_clamp == "mean":  # the authors' order: one clamped value a state
+        clamped = lp_alt.mean(0)
+        lp_rest = clamped.clamp(lo, hi)
+    else:  # "each": K clamped values a state, then their mean
+        clamped = lp_alt
+        lp_rest = lp_alt.clamp(lo, hi).mean(0)
+    raw = (lp_taken <= lo, lp_taken >= hi, clamped <= lo, clamped >= hi)
     hits = dict(zip(CLAMPS, (int(h.sum()) for h in raw), strict=True))
     # p = exp(lp) / (exp(lp) + exp(mean_k lp_k)), computed stably as a sigmoid.
-    p = torch.sigmoid(lp_taken.clamp(lo, hi) - lp_alt.clamp(lo, hi).mean(0))
+    p = torch.sigmoid(lp_taken.clamp(lo, hi) - lp_rest)
     return p, x_alt, hits
 
 
@@ -339,7 +368,10 @@ def propensity(policy, t, cfg: CausalConfig, prep: Prepared | None, chunk: int =
     else:
         p, hits = prep.p, prep.clamp_hits or {}
     n = len(p)
-    record = propensity_record(p.cpu().numpy(), hits, n, n * cfg.n_alternatives)
+    per_state = cfg.alternatives_clamp == "mean"  # one clamped value a state, else K
+    record = propensity_record(p.cpu().numpy(), hits, n, n if per_state else n * cfg.n_alternatives)
+    if cfg.propensity == "paper":
+        record["alternatives_clamp"] = cfg.alternatives_clamp
     return {**record, "rule": cfg.propensity}
 
 

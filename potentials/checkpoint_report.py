@@ -178,9 +178,11 @@ def _propensity_cells(m: Measured) -> list[str]:
     if rule != "paper":  # no log density is clamped (CausalConfig.propensity)
         return [f"{rule}: {quantiles}", "n/a"]
     pct = {k: f"{100 * v:.1f}%" for k, v in c.items()}
+    # a record without the key is a fit from before the option, which clamped each one
+    mean = m.propensity.get("alternatives_clamp", "each") == "mean"
     return [
         quantiles,
-        f"{pct['taken_at_min']} / {pct['taken_at_max']}; "
+        f"{pct['taken_at_min']} / {pct['taken_at_max']}; {'their mean ' if mean else ''}"
         f"{pct['alternatives_at_min']} / {pct['alternatives_at_max']}",
     ]
 
@@ -255,7 +257,9 @@ How much each potential says beyond its ceiling `b / (1 - gamma)`, on {data}.{ma
 - **Spearman**: the rank correlation of `phi` and `G`, over all states and away from falls;
 - **p** (causal fits): quantiles of the taken action's relative density and the share of its
   log densities at each clamp (fits made before it was recorded: "not recorded"; a fit with
-  `--propensity box` shows "box:" and its box masses, and clamps nothing).
+  `--propensity box` shows "box:" and its box masses, and clamps nothing). The
+  alternatives' shares count every alternative's log density, or "their mean" a state for
+  fits with `--alternatives-clamp mean` (the authors' order, the default since 2026-12-25).
 
 Rule (`potentials/informativeness.py`): *informative* if Spearman away from falls >=
 {inf_rho} and tightness <= {inf_tight}; *near-trivial* if Spearman away from falls < {triv_rho}

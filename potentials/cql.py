@@ -39,7 +39,15 @@ __all__ = ["CQLConfig", "fit_cql", "expected_q", "action_noise"]
 
 @dataclass
 class CQLConfig:
-    """CQL hyperparameters; defaults follow CleanRL's SAC and the paper (batch 1028)."""
+    """CQL hyperparameters; defaults follow CleanRL's SAC and the paper (batch 1028).
+
+    The paper trains CQL with "the baseline implementation and training hyperparameters
+    in CleanRL", which ships SAC (``sac_continuous_action.py``) and no CQL: its
+    ``policy_lr`` 3e-4 and ``q_lr`` 1e-3 (its entropy weight's optimizer uses ``q_lr``
+    too), tau 0.005 every step. The packaged CQL checkpoints were fitted with 3e-4 for the
+    critics and the entropy weight (CORL's rate), before 2026-12-25; each checkpoint's
+    ``hyperparameters`` record its own. The actor is updated every step, not CleanRL's
+    two updates every second step (the same count)."""
 
     gamma: float = 0.99
     """discount of the Q-function, in [0, 1): at 1 the TD backup is no contraction and Q
@@ -51,10 +59,10 @@ class CQLConfig:
     """minibatch size (the paper's)"""
     actor_lr: float = 3e-4
     """Adam learning rate of the actor"""
-    critic_lr: float = 3e-4
-    """Adam learning rate of the twin Q networks"""
-    alpha_lr: float = 3e-4
-    """Adam learning rate of the entropy temperature (with --autotune)"""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the twin Q networks (CleanRL SAC's q_lr)"""
+    alpha_lr: float = 1e-3
+    """Adam learning rate of the entropy temperature (with --autotune; CleanRL uses q_lr)"""
     hidden: int = 256
     """width of every hidden layer (actor and critics)"""
     layers: int = 2

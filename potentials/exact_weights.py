@@ -137,13 +137,24 @@ def pushed_alternatives(
 
 
 def _paper_weight(
-    p_x: np.ndarray, grid: np.ndarray, alt: np.ndarray, clamp: tuple[float, float]
+    p_x: np.ndarray,
+    grid: np.ndarray,
+    alt: np.ndarray,
+    clamp: tuple[float, float],
+    alternatives_clamp: str = "mean",
 ) -> np.ndarray:
-    """(S, X) the paper's rule for the alternatives ``alt`` (S, X, D, K), averaged over D."""
-    log_density = np.clip(np.log(np.maximum(p_x, 1e-300) / (grid[1] - grid[0])), *clamp)
+    """(S, X) the paper's rule for the alternatives ``alt`` (S, X, D, K), averaged over D;
+    ``alternatives_clamp`` as the fit's (``CausalConfig.alternatives_clamp``): ``mean``
+    clamps the alternatives' mean log density, ``each`` every one before the mean."""
+    raw = np.log(np.maximum(p_x, 1e-300) / (grid[1] - grid[0]))
     n_s = len(p_x)
-    lp_alt = np.take_along_axis(log_density, alt.reshape(n_s, -1), 1).reshape(alt.shape)
-    return (1 / (1 + np.exp(-(log_density[..., None] - lp_alt.mean(-1))))).mean(-1)
+    if alternatives_clamp not in ("mean", "each"):
+        raise ValueError(f"alternatives_clamp must be 'mean' or 'each', got {alternatives_clamp!r}")
+    per_alt = raw if alternatives_clamp == "mean" else np.clip(raw, *clamp)
+    lp_alt = np.take_along_axis(per_alt, alt.reshape(n_s, -1), 1).reshape(alt.shape).mean(-1)
+    if alternatives_clamp == "mean":
+        lp_alt = np.clip(lp_alt, *clamp)
+    return (1 / (1 + np.exp(-(np.clip(raw, *clamp)[..., None] - lp_alt)))).mean(-1)
 
 
 def data_weight(
@@ -156,12 +167,14 @@ def data_weight(
     draws: int = 200,
     seed: int = 0,
     clamp: tuple[float, float] = (-50.0, -0.01),
+    alternatives_clamp: str = "mean",
     level: float = 0.5,
 ) -> np.ndarray:
     """(S, X) the data's weight under ``rule`` (the module's list), from the model's P(x|s).
 
     ``gap`` is the fit's ``min_action_gap`` (the push, and the box's half-width), ``k``
-    its ``n_alternatives``, ``clamp`` its log-density clamp (of the paper's rule),
+    its ``n_alternatives``, ``clamp`` its log-density clamp (of the paper's rule) and
+    ``alternatives_clamp`` where it applies to the alternatives (the fit's option),
     ``draws`` how many draws of the K alternatives the paper's rule averages; ``level``
     the ``constant`` rule's weight.
     """
@@ -171,7 +184,7 @@ def data_weight(
         return _box_weight(model.p_x, grid, gap)
     if rule == "paper":
         alt = pushed_alternatives(model.p_x, grid, gap, k, draws, seed)
-        return _paper_weight(model.p_x, grid, alt, clamp)
+        return _paper_weight(model.p_x, grid, alt, clamp, alternatives_clamp)
     if rule == "constant":
         return np.full_like(model.p_x, level)
     raise ValueError(f"rule must be one of {RULES}, got {rule!r}")

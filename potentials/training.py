@@ -172,6 +172,7 @@ class Trainer:
         self._check_config(config)
         if data_fingerprint is not None:
             self._check_data(data_fingerprint)
+        self._check_versions()
 
     @classmethod
     def for_fit(
@@ -187,7 +188,8 @@ class Trainer:
             progress=progress,
             data_fingerprint=arrays.fingerprint(),
             extendable=(extendable,),
-            defaults=dataclasses.asdict(type(cfg)()),
+            # a key a saved config lacks reads as the value the fits before it used
+            defaults={**dataclasses.asdict(type(cfg)()), **getattr(cfg, "BEFORE", {})},
         )
 
     def _check_data(self, fingerprint: str) -> None:
@@ -200,6 +202,23 @@ class Trainer:
             )
         with disk_full_is_user_error(path):
             path.write_text(fingerprint + "\n")
+
+    def _check_versions(self) -> None:
+        """A fit resumed under other library versions (a new machine's pip may pick a
+        newer torch) would be half one's numbers and half the other's: refuse it."""
+        from confounded_envs.provenance import library_versions, version_changes, version_pins
+
+        path, now = self.run_dir / "versions.json", library_versions()
+        saved = json.loads(path.read_text()) if path.exists() else None
+        if saved is not None and (changed := version_changes(saved, now)):
+            pins = version_pins(saved, now)
+            raise ConfigMismatch(
+                f"{self.run_dir} holds a fit made with other library versions "
+                f"({', '.join(changed)}); resuming would mix them. Install the fit's: "
+                + (f"pip install {pins}" if pins else f"the versions in {path}")
+            )
+        with disk_full_is_user_error(path):
+            path.write_text(json.dumps(now, indent=2, sort_keys=True) + "\n")
 
     def _check_config(self, config: dict[str, Any]) -> None:
         path = self.run_dir / "config.json"

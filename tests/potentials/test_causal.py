@@ -3,6 +3,8 @@ solver, and resume after a kill."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -67,8 +69,9 @@ def test_alternatives_are_pushed_away_clipped_and_p_is_relative_density():
     dist_ok = ((x_alt - x).abs() >= 0.1 - 1e-6) | (x_alt.abs() == 1.0)
     assert dist_ok.all()
     lp = policy.log_prob_from(mu, log_std, x).clamp(-50, -0.01)
-    lp_alt = policy.log_prob_from(mu, log_std, pushed).clamp(-50, -0.01)
-    expected = lp.exp() / (lp.exp() + lp_alt.mean(0).exp())
+    # the authors' order: the alternatives' mean log density is clamped
+    lp_alt = policy.log_prob_from(mu, log_std, pushed).mean(0).clamp(-50, -0.01)
+    expected = lp.exp() / (lp.exp() + lp_alt.exp())
     torch.testing.assert_close(p, expected, rtol=1e-5, atol=1e-6)
 
 
@@ -201,6 +204,35 @@ def test_other_config_in_same_run_dir_is_refused(tmp_path):
         )
 
 
+def test_a_fit_from_before_an_option_resumes_only_under_its_old_value(tmp_path):
+    import json
+
+    cfg = CausalConfig(model_epochs=1, value_epochs=1, alternatives_clamp="each", **SMALL)
+    fit_causal(_arrays(), cfg, tmp_path, progress=False)
+    saved = tmp_path / "config.json"
+    old = json.loads(saved.read_text())
+    del old["alternatives_clamp"]  # as the fits before the option wrote it
+    saved.write_text(json.dumps(old))
+    fit_causal(_arrays(), cfg, tmp_path, progress=False)  # "each": what they did
+    saved.write_text(json.dumps(old))
+    with pytest.raises(ConfigMismatch, match="alternatives_clamp"):  # not today's default
+        fit_causal(_arrays(), CausalConfig(model_epochs=1, value_epochs=1, **SMALL), tmp_path,
+                   progress=False)  # fmt: skip
+
+
+def test_a_fit_is_not_resumed_under_other_library_versions(tmp_path):
+    import json
+
+    cfg = CausalConfig(model_epochs=1, value_epochs=1, **SMALL)
+    fit_causal(_arrays(), cfg, tmp_path, progress=False)
+    versions = json.loads((tmp_path / "versions.json").read_text())
+    assert versions["torch"] == torch.__version__ and "numpy" in versions
+    fit_causal(_arrays(), cfg, tmp_path, progress=False)  # the same versions: resumes
+    (tmp_path / "versions.json").write_text(json.dumps({**versions, "torch": "2.0.0"}))
+    with pytest.raises(ConfigMismatch, match=r"torch 2\.0\.0 then, .* pip install torch==2\.0\.0"):
+        fit_causal(_arrays(), cfg, tmp_path, progress=False)
+
+
 def test_fresh_and_precomputed_alternatives_both_train(tmp_path):
     cfg = dict(model_epochs=1, value_epochs=2, **SMALL)
     a = fit_causal(_arrays(), CausalConfig(**cfg), tmp_path / "a", progress=False)
@@ -228,15 +260,25 @@ def test_relative_density_counts_the_log_densities_at_each_clamp():
     p, x_alt, hits = relative_density(policy, s, x, cfg, torch.Generator().manual_seed(0))
     mu, log_std = policy.dist(s)
     lp, lp_alt = policy.log_prob_from(mu, log_std, x), policy.log_prob_from(mu, log_std, x_alt)
-    assert hits == {
-        "taken_at_min": int((lp <= -3).sum()),
-        "taken_at_max": int((lp >= -1).sum()),
-        "alternatives_at_min": int((lp_alt <= -3).sum()),
-        "alternatives_at_max": int((lp_alt >= -1).sum()),
-    }
+    assert (hits["taken_at_min"], hits["taken_at_max"]) == (
+        int((lp <= -3).sum()), int((lp >= -1).sum())
+    )  # fmt: skip
     assert 0 < sum(hits.values()) < 64 * (1 + SMALL["n_alternatives"])  # some, not all
-    expected = torch.sigmoid(lp.clamp(-3, -1) - lp_alt.clamp(-3, -1).mean(0))
+    # The authors' order (the default): the alternatives' mean is clamped, once a state.
+    expected = torch.sigmoid(lp.clamp(-3, -1) - lp_alt.mean(0).clamp(-3, -1))
     torch.testing.assert_close(p, expected)
+    mean = lp_alt.mean(0)
+    assert hits["alternatives_at_min"] == int((mean <= -3).sum())
+    assert hits["alternatives_at_max"] == int((mean >= -1).sum())
+    # "each", the packaged fits' order: every alternative's log density, then the mean.
+    each = dataclasses.replace(cfg, alternatives_clamp="each")
+    p_each, _, hits_each = relative_density(policy, s, x, each, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(
+        p_each, torch.sigmoid(lp.clamp(-3, -1) - lp_alt.clamp(-3, -1).mean(0))
+    )
+    assert hits_each["alternatives_at_min"] == int((lp_alt <= -3).sum())
+    assert hits_each["alternatives_at_max"] == int((lp_alt >= -1).sum())
+    assert not torch.equal(p, p_each)  # these draws straddle a clamp
 
 
 def test_run_dir_refuses_other_data(tmp_path):

@@ -89,6 +89,7 @@ def test_cli_fit_then_gym_make(method, tiny_levels, tmp_path, capsys):
             0 < rec["quantiles"]["0.05"] <= rec["quantiles"]["0.5"] <= rec["quantiles"]["0.95"] < 1
         )
         assert all(0 <= v <= 1 for v in rec["share_at_clamp"].values())
+        assert rec["alternatives_clamp"] == meta["hyperparameters"]["alternatives_clamp"] == "mean"
     else:
         assert meta["phi_mean"] is None
     for env in (

@@ -115,6 +115,18 @@ def test_propensity_record_quantiles_and_clamp_shares():
     assert rec["n_states"] == 101
 
 
+def test_the_report_says_which_alternatives_the_clamp_shares_count():
+    from potentials.checkpoint_report import Measured, _propensity_cells
+
+    shares = {"taken_at_min": 0.0, "taken_at_max": 0.25, "alternatives_at_min": 0.0,
+              "alternatives_at_max": 0.5}  # fmt: skip
+    rec = {"quantiles": {"0.05": 0.4, "0.5": 0.5, "0.95": 0.6}, "share_at_clamp": shares}
+    old = Measured("X", "causal", 1.0, rec)  # a record from before the option: each one
+    assert _propensity_cells(old)[1] == "0.0% / 25.0%; 0.0% / 50.0%"
+    new = Measured("X", "causal", 1.0, {**rec, "alternatives_clamp": "mean"})
+    assert _propensity_cells(new)[1] == "0.0% / 25.0%; their mean 0.0% / 50.0%"
+
+
 # --- the data
 
 

@@ -129,6 +129,25 @@ def test_the_tabular_paper_rule_is_one_half_for_a_uniform_policy_without_a_push(
     assert (w[rows, mode] > 0.5).all() and (w[rows, tail] < 0.5).all()
 
 
+def test_the_tabular_paper_rule_clamps_where_the_fit_does():
+    _, grid, model = _model(spread=0.1, floor=0.001)
+    alt = pushed_alternatives(model.p_x, grid, 0.1, 5, 3, seed=0)
+    raw = np.log(model.p_x / (grid[1] - grid[0]))  # densities up to 1 / 0.1: above -0.01
+    n_s = len(raw)
+    lp = np.take_along_axis(raw, alt.reshape(n_s, -1), 1).reshape(alt.shape)  # (S, X, D, K)
+    taken = np.clip(raw, -50, -0.01)[..., None]
+    by_order = {
+        "mean": 1 / (1 + np.exp(-(taken - np.clip(lp.mean(-1), -50, -0.01)))),
+        "each": 1 / (1 + np.exp(-(taken - np.clip(lp, -50, -0.01).mean(-1)))),
+    }
+    for order, expected in by_order.items():
+        w = tab_weight(model, grid, "paper", draws=3, k=5, alternatives_clamp=order)
+        np.testing.assert_allclose(w, expected.mean(-1))
+    assert not np.allclose(by_order["mean"], by_order["each"])  # the order matters here
+    with pytest.raises(ValueError, match="alternatives_clamp must be"):
+        tab_weight(model, grid, "paper", alternatives_clamp="max")
+
+
 @pytest.mark.parametrize("expertise", [1.0, 0.0, -1.0])
 def test_theorem_1s_weight_is_sound_and_every_bound_is_above_the_behaviours_value(expertise):
     cmdp, grid, model = _model(seed=3, expertise=expertise)
