@@ -71,6 +71,23 @@ def version_pins(saved: dict[str, str], now: dict[str, str]) -> str:
     return " ".join(f"{n}=={saved[n]}" for n in sorted(saved) if n in now and saved[n] != now[n])
 
 
+def mixed_versions(
+    directory: Path, saved: dict[str, str], now: dict[str, str], what: str, record: Path
+) -> str | None:
+    """The one-line refusal to resume the ``what`` (a run, a fit) in ``directory`` under
+    other library versions than ``saved`` (half its numbers from each would be neither's),
+    naming the pins that bring them back, or None when they agree."""
+    changed = version_changes(saved, now)
+    if not changed:
+        return None
+    pins = version_pins(saved, now)
+    return (
+        f"{directory} holds a {what} made with other library versions ({', '.join(changed)}); "
+        f"resuming would mix them. Install the {what}'s: "
+        + (f"pip install {pins}" if pins else f"the versions in {record}")
+    )
+
+
 def requirements(names: Iterable[str] = ("gymnasium", "mujoco")) -> list[str]:
     """Pinned requirement strings (``"mujoco==3.3.0"``), as Minari's ``requirements``."""
     return [f"{k}=={v}" for k, v in library_versions(names).items()]

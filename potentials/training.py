@@ -206,17 +206,13 @@ class Trainer:
     def _check_versions(self) -> None:
         """A fit resumed under other library versions (a new machine's pip may pick a
         newer torch) would be half one's numbers and half the other's: refuse it."""
-        from confounded_envs.provenance import library_versions, version_changes, version_pins
+        from confounded_envs.provenance import library_versions, mixed_versions
 
         path, now = self.run_dir / "versions.json", library_versions()
-        saved = json.loads(path.read_text()) if path.exists() else None
-        if saved is not None and (changed := version_changes(saved, now)):
-            pins = version_pins(saved, now)
-            raise ConfigMismatch(
-                f"{self.run_dir} holds a fit made with other library versions "
-                f"({', '.join(changed)}); resuming would mix them. Install the fit's: "
-                + (f"pip install {pins}" if pins else f"the versions in {path}")
-            )
+        if path.exists():
+            refusal = mixed_versions(self.run_dir, json.loads(path.read_text()), now, "fit", path)
+            if refusal:
+                raise ConfigMismatch(refusal)
         with disk_full_is_user_error(path):
             path.write_text(json.dumps(now, indent=2, sort_keys=True) + "\n")
 

@@ -37,9 +37,8 @@ from confounded_envs.benchmark.snapshots import find_snapshot, snapshot_step
 from confounded_envs.provenance import (
     FIT_LIBRARIES,
     library_versions,
+    mixed_versions,
     source_revision,
-    version_changes,
-    version_pins,
 )
 from confounded_envs.resume import (
     MixedResumeError,
@@ -181,15 +180,9 @@ def check_compatible(
 def refuse_other_versions(directory: Path, saved: dict[str, str]) -> None:
     """Refuse to continue a run under other library versions (a new machine's pip may
     pick a newer mujoco): half a run on each would be neither's numbers."""
-    now = versions()
-    changed = version_changes(saved, now)
-    if changed:
-        pins = version_pins(saved, now)
-        raise MixedResumeError(
-            f"{directory} holds a run made with other library versions ({', '.join(changed)}); "
-            "resuming would mix them. Install the run's: "
-            + (f"pip install {pins}" if pins else f"the versions in {directory / CONFIG_FILE}")
-        )
+    refusal = mixed_versions(directory, saved, versions(), "run", directory / CONFIG_FILE)
+    if refusal:
+        raise MixedResumeError(refusal)
 
 
 def versions() -> dict[str, str]:
