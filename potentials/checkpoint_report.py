@@ -396,8 +396,10 @@ reward, not a value) the share is reported but has no target.
 datasets, CQL at 10 epochs) replace a checkpoint here only by the rule of
 `python -m potentials.replacement` (an upper bound at least the return-to-go on 95% of
 the refit's states, and a higher Spearman away from falls; CQL by the Spearman clause
-alone), and are installed by `python -m potentials.install_refits DIR`, which keeps out
-any potential that an unfinished benchmark run trained on. Their curves, early stops and
+alone, a departure from issue 21's words, whose 95% clause names no method: its table
+shows the word-for-word outcome beside it), and are installed by
+`python -m potentials.install_refits DIR`, which keeps out any potential that an
+unfinished benchmark run trained on. Their curves, early stops and
 CPU-hours: `benchmarks/fit_curves.py DIR`.
 
 Model cards (markdown with YAML front matter: env, method, datasets, hyperparameters,

@@ -95,6 +95,9 @@ class Choice:
     candidate: Judged
     replace: bool
     why: str
+    literal: bool | None = None
+    """the issue's rule read word for word, the 95% clause for every value (the CQL
+    exemption's counterfactual, shown beside it); None where not judged (T-REX)"""
 
 
 def judge(ckpt: Checkpoint, datasets: Sequence[str], mode: str, max_states: int) -> Judged | None:
@@ -175,7 +178,8 @@ def choose(
             if theirs is None:  # the same data as the refit's: not expected; never a win
                 raise UserError(f"{entry.path}: could not be judged on {mine.data}.")
         replace, why = decide(theirs, mine, method)
-        out.append(Choice(env_id, method, path, theirs, mine, replace, why))
+        literal = None if method in NOT_VALUES else decide(theirs, mine, "causal")[0]
+        out.append(Choice(env_id, method, path, theirs, mine, replace, why, literal))
     return out
 
 
@@ -189,15 +193,23 @@ def table(choices: list[Choice]) -> str:
     """The markdown table of the choices, with the data they were judged on."""
     lines = [
         "| env ID | method | refit: >= RTG | refit: Spearman away | incumbent: >= RTG | "
-        "incumbent: Spearman away | states | replace? | why |",
-        "|---|---|---:|---:|---:|---:|---:|---|---|",
+        "incumbent: Spearman away | states | replace? | why | word for word |",
+        "|---|---|---:|---:|---:|---:|---:|---|---|---|",
     ]
     for c in choices:
         cells = [c.env_id, c.method, *_cells(c.candidate), *_cells(c.incumbent)]
         cells += [f"{c.candidate.n_states:,}", "**yes**" if c.replace else "no", c.why]
+        cells.append("n/a" if c.literal is None else ("yes" if c.literal else "no"))
         lines.append("| " + " | ".join(cells) + " |")
     data = sorted({c.candidate.data for c in choices})
-    lines += ["", "Judged on the refits' data: " + "; ".join(data) + "."]
+    lines += [
+        "",
+        "Judged on the refits' data: " + "; ".join(data) + ".",
+        "",
+        f'"word for word": issue 21\'s rule with its {SOUND_SHARE:.0%} clause applied to every '
+        'value, CQL\'s lower bound included; "replace?" exempts CQL from that clause '
+        "(the module's docstring says why).",
+    ]
     return "\n".join(lines)
 
 

@@ -101,6 +101,19 @@ def test_the_cli_prints_and_writes_the_table(tiny_dataset, tmp_path, capsys):
     assert "| none | n/a |" not in row
 
 
+def test_the_table_shows_the_rule_word_for_word_beside_the_cql_exemption(tmp_path):
+    from potentials.replacement import Choice, table
+
+    old, new = _j(0.5, 0.1), _j(0.2, 0.3)  # a CQL refit: below the RTG, ranks better
+    replace, why = decide(old, new, "cql")
+    cql = Choice(ENV, "cql", tmp_path, old, new, replace, why, decide(old, new, "causal")[0])
+    trex = Choice(ENV, "trex", tmp_path, old, new, *decide(old, new, "trex"), None)
+    rows = [ln for ln in table([cql, trex]).splitlines() if ln.startswith(f"| {ENV} |")]
+    assert rows[0].startswith(f"| {ENV} | cql |") and "| **yes** |" in rows[0]
+    assert rows[0].endswith("| no |")  # the 95% clause for every value would keep the old
+    assert rows[1].endswith("| n/a |")
+
+
 def test_bad_input_is_one_line(minari_tmp, tmp_path, capsys):
     assert main([str(tmp_path)]) == 2
     assert "no refits under" in capsys.readouterr().err
