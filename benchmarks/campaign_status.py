@@ -29,7 +29,7 @@ PHASES = (
 TREES = {"hopper_mask2": 300_000, "refs": 300_000}  # results trees and their budgets
 REPO = Path(__file__).resolve().parents[1]
 PLANS = {"hopper_mask2": REPO / "docs" / "results" / "plan_hopper_mask2.yaml"}
-SEED_STEPS_PER_S = 80  # both cores, the evidence run's measured rate (docs/performance.md)
+SEED_STEPS_PER_S = 89  # both cores, the evidence run's live rate at N = 1 (docs/performance.md)
 
 
 def _read(path: Path) -> dict | None:
