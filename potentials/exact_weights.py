@@ -146,15 +146,20 @@ def _paper_weight(
     """(S, X) the paper's rule for the alternatives ``alt`` (S, X, D, K), averaged over D;
     ``alternatives_clamp`` as the fit's (``CausalConfig.alternatives_clamp``): ``mean``
     clamps the alternatives' mean log density, ``each`` every one before the mean."""
-    raw = np.log(np.maximum(p_x, 1e-300) / (grid[1] - grid[0]))
-    n_s = len(p_x)
     if alternatives_clamp not in ("mean", "each"):
         raise ValueError(f"alternatives_clamp must be 'mean' or 'each', got {alternatives_clamp!r}")
-    per_alt = raw if alternatives_clamp == "mean" else np.clip(raw, *clamp)
-    lp_alt = np.take_along_axis(per_alt, alt.reshape(n_s, -1), 1).reshape(alt.shape).mean(-1)
+    raw = np.log(np.maximum(p_x, 1e-300) / (grid[1] - grid[0]))
+    taken = np.clip(raw, *clamp)
+
+    def alternatives_mean(lp: np.ndarray) -> np.ndarray:  # (S, X, D) over the K draws
+        n_s = len(p_x)
+        return np.take_along_axis(lp, alt.reshape(n_s, -1), 1).reshape(alt.shape).mean(-1)
+
     if alternatives_clamp == "mean":
-        lp_alt = np.clip(lp_alt, *clamp)
-    return (1 / (1 + np.exp(-(np.clip(raw, *clamp)[..., None] - lp_alt)))).mean(-1)
+        lp_alt = np.clip(alternatives_mean(raw), *clamp)
+    else:
+        lp_alt = alternatives_mean(taken)
+    return (1 / (1 + np.exp(-(taken[..., None] - lp_alt)))).mean(-1)
 
 
 def data_weight(
